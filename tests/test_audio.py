@@ -313,3 +313,73 @@ def test_streaming_periodogram_equals_batch(rate, lead_ms, rng):
     np.testing.assert_allclose(out, batch, rtol=0, atol=1e-9)
     # bounded memory: the buffer never holds much more than a window plus the filter support
     assert stream._buf.size < 0.1 * rate
+
+
+# ------------------------------------------------------ speech features beyond the paper's
+def test_periodogram_features_are_exactly_the_paper_path(rng):
+    x = rng.standard_normal(16000 * 2).astype(np.float32) * 0.1
+    p = AudioParams(features="periodogram", lead_ms=20.0)
+    np.testing.assert_array_equal(
+        A.frame_features(x, 16000, FPS, 40, p), frame_periodograms(x, 16000, FPS, 40, lead_ms=20.0)
+    )
+    assert A.feature_dim(p) == 256
+
+
+def test_logmel_of_white_noise_is_its_variance(rng):
+    """A mel band is the mean power density under its triangle: white noise of variance s^2
+    gives log(s^2) in every band (as the periodogram bands do)."""
+    s2 = 0.04
+    x = rng.standard_normal(16000 * 20) * math.sqrt(s2)
+    L = A.frame_features(x, 16000, FPS, 400, AudioParams(features="logmel", n_mels=24))
+    assert L.shape == (400, 24)
+    np.testing.assert_allclose(np.exp(L).mean(axis=0), s2, rtol=0.15)
+
+
+def test_logmel_puts_a_tone_in_the_band_of_its_frequency():
+    rate, f0 = 16000, 1000.0
+    x = np.sin(2 * np.pi * f0 * np.arange(rate * 2) / rate)
+    L = A.frame_features(x, rate, FPS, 40, AudioParams(features="logmel", n_mels=40))
+    mel = 2595 * np.log10(1 + np.array([20.0, 1000.0, 8000.0]) / 700)
+    centre = (mel[1] - mel[0]) / (mel[2] - mel[0]) * 41  # position of 1 kHz among 40 bands
+    assert abs(int(np.argmax(L[20])) + 1 - centre) <= 1.0
+
+
+def test_mfcc_has_cepstra_deltas_and_delta_deltas(rng):
+    p = AudioParams(features="mfcc", n_mels=30, n_mfcc=10)
+    x = rng.standard_normal(16000 * 3) * 0.1
+    F = A.frame_features(x, 16000, FPS, 60, p)
+    assert F.shape == (60, 30) and A.feature_dim(p) == 30
+    # the deltas are the regression slope of the cepstra over +-2 frames (edges repeated)
+    c = F[:, :10]
+    k = np.arange(-2, 3)
+    inner = np.stack([(c[t - 2 : t + 3] * k[:, None]).sum(0) / 10.0 for t in range(2, 58)])
+    np.testing.assert_allclose(F[2:58, 10:20], inner, atol=1e-10)
+    np.testing.assert_allclose(A._deltas(np.arange(20.0)[:, None])[2:-2], 1.0)
+
+
+def test_feature_options_are_checked():
+    with pytest.raises(AudioFeatureError, match="unknown"):
+        AudioParams(features="plp")
+    with pytest.raises(AudioFeatureError, match="n_mfcc"):
+        AudioParams(features="mfcc", n_mels=10, n_mfcc=20)
+
+
+def test_a_basis_of_other_features_is_refused_by_project(rng):
+    x = rng.standard_normal(16000 * 2) * 0.1
+    p = AudioParams(features="mfcc")
+    basis = AudioPCA(4).fit(A.frame_features(x, 16000, FPS, 40, p))
+    u = project((x, 16000), basis, FPS, 40, p)
+    assert u.shape == (40, 4)
+    with pytest.raises(AudioFeatureError, match="mfcc features|periodogram features"):
+        project((x, 16000), basis, FPS, 40, AudioParams())
+
+
+@pytest.mark.parametrize("rate", [16000, 44100])
+def test_streaming_logmel_equals_batch_and_mfcc_cannot_stream(rate, rng):
+    p = AudioParams(features="logmel", n_mels=32)
+    x = rng.standard_normal(rate * 2) * 0.1
+    s = A.StreamingPeriodogram(rate, FPS, params=p)
+    out = np.concatenate([s.push(x[i : i + 777]) for i in range(0, x.size, 777)] + [s.finish()])
+    np.testing.assert_allclose(out, A.frame_features(x, rate, FPS, out.shape[0], p), atol=1e-8)
+    with pytest.raises(AudioFeatureError, match="cannot be streamed"):
+        A.StreamingPeriodogram(rate, FPS, params=AudioParams(features="mfcc"))

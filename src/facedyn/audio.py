@@ -77,12 +77,15 @@ from facedyn.errors import (
 __all__ = [
     "ANALYSIS_RATE",
     "EPS",
+    "FEATURES",
     "AudioFeatures",
     "AudioPCA",
     "AudioParams",
     "StreamingPeriodogram",
     "estimate_lead",
     "extract_features",
+    "feature_dim",
+    "frame_features",
     "frame_periodograms",
     "load_audio_features",
     "project",
@@ -92,6 +95,8 @@ __all__ = [
 ANALYSIS_RATE: int = 16000
 #: Added to the power before the log (about the power of 16-bit quantisation noise).
 EPS: float = 1e-10
+#: Speech features per frame: the paper's periodogram, a log-mel filterbank, MFCC with deltas.
+FEATURES = ("periodogram", "logmel", "mfcc")
 _FORMAT_VERSION = 1
 
 
@@ -120,6 +125,16 @@ class AudioParams:
         every shipped config and measured result uses 0.
     max_lead_ms : float, default 200.0
         Search range +-``max_lead_ms`` of the automatic estimate.
+    features : {"periodogram", "logmel", "mfcc"}, default "periodogram"
+        What the PCA reduces to ``u(t)``: the paper's ``n_coeffs`` periodogram bands, a log-mel
+        filterbank of ``n_mels`` bands, or ``n_mfcc`` cepstra of that filterbank with their
+        deltas and delta-deltas (``3 n_mfcc`` coefficients); see :func:`frame_features`. The
+        same window (``window_ms``, centred on each frame plus the lead) and FFT feed all
+        three.
+    n_mels : int, default 40
+        Mel bands of ``logmel`` and ``mfcc`` (HTK mel scale, 20 Hz - 8 kHz).
+    n_mfcc : int, default 13
+        Cepstra ``c_0 ... c_{n_mfcc - 1}`` kept by ``mfcc``.
     """
 
     window_ms: float = 40.0
@@ -128,6 +143,20 @@ class AudioParams:
     u_dim: int = 4
     lead_ms: float | None = 0.0
     max_lead_ms: float = 200.0
+    features: str = "periodogram"
+    n_mels: int = 40
+    n_mfcc: int = 13
+
+    def __post_init__(self) -> None:
+        if self.features not in FEATURES:
+            raise AudioFeatureError(
+                f"audio features {self.features!r} are unknown: use one of {', '.join(FEATURES)}."
+            )
+        if self.features == "mfcc" and not 1 <= self.n_mfcc <= self.n_mels:
+            raise AudioFeatureError(
+                f"n_mfcc={self.n_mfcc!r} must be in [1, n_mels={self.n_mels}]: the cepstra are "
+                "the DCT of the mel bands."
+            )
 
 
 # --------------------------------------------------------------------------------------------
@@ -352,6 +381,154 @@ def _check_count(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise AudioFeatureError(f"{name}={value!r} must be a positive integer.")
     return int(value)
+
+
+#: Lowest mel band edge, Hz (below it is mostly hum and breath, not speech).
+MEL_FMIN: float = 20.0
+#: Half-width (frames) of the regression window of the MFCC deltas.
+DELTA_WIDTH: int = 2
+
+
+def _hz_to_mel(f: NDArray[np.float64] | float) -> NDArray[np.float64]:
+    return 2595.0 * np.log10(1.0 + np.asarray(f, dtype=np.float64) / 700.0)
+
+
+def _mel_to_hz(m: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 700.0 * (10.0 ** (np.asarray(m, dtype=np.float64) / 2595.0) - 1.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _mel_matrix(n_fft: int, n_mels: int) -> NDArray[np.float64]:
+    """(n_fft // 2 + 1, n_mels) triangular mel filters (HTK scale, MEL_FMIN - 8 kHz).
+
+    Each filter rises from its lower to its centre frequency and falls to its upper one, and
+    is normalised to unit sum over the FFT bins, so a band is the mean power density under
+    its triangle (white noise of variance ``s^2`` gives ``s^2`` in every band, as the
+    periodogram bands do). Read-only and cached.
+    """
+    freqs = np.arange(n_fft // 2 + 1) * ANALYSIS_RATE / n_fft
+    edges = _mel_to_hz(
+        np.linspace(_hz_to_mel(MEL_FMIN), _hz_to_mel(ANALYSIS_RATE / 2.0), n_mels + 2)
+    )
+    lo, mid, hi = edges[:-2], edges[1:-1], edges[2:]
+    up = (freqs[:, None] - lo[None]) / (mid - lo)[None]
+    down = (hi[None] - freqs[:, None]) / (hi - mid)[None]
+    w = np.clip(np.minimum(up, down), 0.0, None)
+    # a band narrower than one FFT bin gets the bin nearest its centre
+    empty = w.sum(axis=0) <= 0
+    if np.any(empty):
+        w[np.rint(mid[empty] * n_fft / ANALYSIS_RATE).astype(int), np.flatnonzero(empty)] = 1.0
+    w /= w.sum(axis=0, keepdims=True)
+    w.flags.writeable = False
+    return w
+
+
+def _deltas(c: NDArray[np.float64], width: int = DELTA_WIDTH) -> NDArray[np.float64]:
+    """Regression deltas over +-``width`` frames, edges repeated (HTK's formula)."""
+    pad = np.pad(c, ((width, width), (0, 0)), mode="edge")
+    n = c.shape[0]
+    num = sum(
+        k * (pad[width + k : width + k + n] - pad[width - k : width - k + n])
+        for k in range(1, width + 1)
+    )
+    return num / (2.0 * sum(k * k for k in range(1, width + 1)))
+
+
+def _mel_features(frames: NDArray[np.float64], params: AudioParams) -> NDArray[np.float64]:
+    """Log-mel bands (T, n_mels) or MFCC + deltas + delta-deltas (T, 3 n_mfcc) of windows."""
+    from scipy.fft import dct
+
+    n_win = frames.shape[1]
+    n_fft = 1 << math.ceil(math.log2(max(n_win, 512)))
+    w = hann(n_win, sym=False)
+    spec = np.fft.rfft(frames * w, n=n_fft, axis=1)
+    power = (spec.real**2 + spec.imag**2) / np.sum(w**2)
+    logmel = np.log(np.maximum(power @ _mel_matrix(n_fft, int(params.n_mels)), 0.0) + EPS)
+    if params.features == "logmel":
+        return logmel
+    c = dct(logmel, type=2, norm="ortho", axis=1)[:, : int(params.n_mfcc)]
+    d = _deltas(c)
+    return np.concatenate([c, d, _deltas(d)], axis=1)
+
+
+def feature_dim(params: AudioParams) -> int:
+    """Coefficients per frame of ``params.features`` (what the speech PCA reduces)."""
+    if params.features == "logmel":
+        return int(params.n_mels)
+    if params.features == "mfcc":
+        return 3 * int(params.n_mfcc)
+    return int(params.n_coeffs)
+
+
+def frame_features(
+    samples: ArrayLike,
+    rate: float,
+    fps: float,
+    n_frames: int,
+    params: AudioParams = AudioParams(),
+    lead_ms: float | None = None,
+) -> NDArray[np.float64]:
+    """The speech features of every video frame that ``params.features`` names.
+
+    Parameters
+    ----------
+    samples, rate, fps, n_frames
+        As in :func:`frame_periodograms`.
+    params : AudioParams
+        ``features`` and its parameters, ``window_ms``; ``lead_ms`` unless given here.
+    lead_ms : float, optional
+        Lead to use (default ``params.lead_ms``).
+
+    Returns
+    -------
+    ndarray of shape (n_frames, feature_dim(params))
+        ``periodogram``: exactly :func:`frame_periodograms` (the paper's features).
+        ``logmel``: ``log(M + EPS)`` with ``M`` the mean power density under each of
+        ``n_mels`` triangular mel filters (HTK mel scale, 20 Hz - 8 kHz) of the same Hann
+        window (FFT of ``max(512, next_pow2(window))`` points at 16 kHz).
+        ``mfcc``: the orthonormal DCT-II of the log-mel bands, ``c_0 ... c_{n_mfcc - 1}``,
+        then their deltas and delta-deltas (regression over +-2 frames, edges repeated).
+
+    Raises
+    ------
+    AudioTooShortError, AudioFeatureError
+        As :func:`frame_periodograms`.
+
+    Notes
+    -----
+    The deltas look two frames ahead, so ``mfcc`` features cannot be streamed frame by frame
+    (:class:`facedyn.synthesis.Synthesizer` streams the periodogram and log-mel features).
+
+    References
+    ----------
+    S. Davis, P. Mermelstein, "Comparison of parametric representations for monosyllabic word
+    recognition in continuously spoken sentences", IEEE TASSP 28(4), 1980 (MFCC). S. Young et
+    al., The HTK Book (mel scale, delta regression).
+    """
+    lead = params.lead_ms if lead_ms is None else lead_ms
+    if lead is None:
+        raise AudioFeatureError(
+            "frame_features needs a lead: pass lead_ms= (params.lead_ms is None)."
+        )
+    if params.features == "periodogram":
+        return frame_periodograms(
+            samples,
+            rate,
+            fps,
+            n_frames,
+            params.window_ms,
+            params.n_coeffs,
+            params.log_power,
+            float(lead),
+        )
+    x = _to_mono(samples)
+    _check_positive(rate=rate, fps=fps, window_ms=params.window_ms)
+    n_frames = _check_count("n_frames", n_frames)
+    _check_count("n_mels", params.n_mels)
+    _check_duration(x.size, rate, fps, n_frames)
+    centres = np.arange(n_frames) / fps + float(lead) * 1e-3
+    frames = _frames(_resample(x, rate), centres, _window_len(params.window_ms))
+    return _mel_features(frames, params)
 
 
 def estimate_lead(
@@ -804,9 +981,18 @@ def extract_features(
     else:
         lead = float(params.lead_ms)
         estimated = False
-    P = _periodograms(
-        _resample(x, rate), fps, n_frames, params.window_ms, params.n_coeffs, params.log_power, lead
-    )
+    if params.features == "periodogram":
+        P = _periodograms(
+            _resample(x, rate),
+            fps,
+            n_frames,
+            params.window_ms,
+            params.n_coeffs,
+            params.log_power,
+            lead,
+        )
+    else:
+        P = frame_features(x, rate, fps, n_frames, params, lead)
     basis = AudioPCA(n_components=params.u_dim).fit(P[a:b])
     return AudioFeatures(
         periodogram=P,
@@ -863,10 +1049,11 @@ def project(
     """
     if not hasattr(basis, "components_"):
         raise NotFittedError("project() needs a fitted AudioPCA basis; fit or load one first.")
-    if basis.n_features_in_ != params.n_coeffs:
+    if basis.n_features_in_ != feature_dim(params):
         raise AudioFeatureError(
-            f"the basis was fitted on {basis.n_features_in_} coefficients but params.n_coeffs is "
-            f"{params.n_coeffs}; use the AudioParams the basis was trained with."
+            f"the basis was fitted on {basis.n_features_in_} coefficients but the "
+            f"{params.features} features of params have {feature_dim(params)}; use the "
+            "AudioParams the basis was trained with."
         )
     lead = params.lead_ms if lead_ms is None else lead_ms
     if lead is None:
@@ -879,10 +1066,7 @@ def project(
     _check_positive(rate=rate, fps=fps)
     if n_frames is None:
         n_frames = max(1, math.floor(x.size / rate * fps + 1e-9))
-    P = frame_periodograms(
-        x, rate, fps, n_frames, params.window_ms, params.n_coeffs, params.log_power, float(lead)
-    )
-    return basis.transform(P)
+    return basis.transform(frame_features(x, rate, fps, n_frames, params, float(lead)))
 
 
 class StreamingPeriodogram:
@@ -903,6 +1087,10 @@ class StreamingPeriodogram:
         Video frame rate.
     window_ms, n_coeffs, log_power, lead_ms
         As in :func:`frame_periodograms`.
+    params : AudioParams, optional
+        With ``features="logmel"`` the stream returns log-mel bands instead (its window and
+        ``n_mels``; the other arguments give the timing). ``"mfcc"`` cannot be streamed (its
+        deltas look two frames ahead).
 
     Notes
     -----
@@ -921,8 +1109,16 @@ class StreamingPeriodogram:
         n_coeffs: int = 256,
         log_power: bool = True,
         lead_ms: float = 0.0,
+        *,
+        params: AudioParams | None = None,
     ) -> None:
         _check_positive(rate=rate, fps=fps, window_ms=window_ms)
+        if params is not None and params.features == "mfcc":
+            raise AudioFeatureError(
+                "MFCC features cannot be streamed frame by frame (their deltas need two later "
+                "frames); fit the model with audio.features periodogram or logmel for live use."
+            )
+        self._mel = params if params is not None and params.features == "logmel" else None
         self.rate = float(rate)
         self.fps = float(fps)
         self.n_coeffs = _check_count("n_coeffs", n_coeffs)
@@ -1017,6 +1213,8 @@ class StreamingPeriodogram:
             i1 = min(i1, n16_total)
         if i1 > i0:
             w[i0 - a16 : i1 - a16] = x16[i0 - off16 : i1 - off16]
+        if self._mel is not None:
+            return _mel_features(w[None, :], self._mel)[0]
         return _window_power(w[None, :], self.n_coeffs, self.log_power)[0]
 
     def _drain(self, final: bool) -> NDArray[np.float64]:
@@ -1039,7 +1237,8 @@ class StreamingPeriodogram:
             self._buf0 = keep
         if rows:
             return np.stack(rows)
-        return np.zeros((0, self.n_coeffs), dtype=np.float64)
+        width = self.n_coeffs if self._mel is None else int(self._mel.n_mels)
+        return np.zeros((0, width), dtype=np.float64)
 
     def push(self, chunk: ArrayLike) -> NDArray[np.float64]:
         """Add samples (mono or (n, channels)); return the periodograms now complete.

@@ -39,7 +39,7 @@ from facedyn.audio import (
     AudioPCA,
     StreamingPeriodogram,
     estimate_lead,
-    frame_periodograms,
+    frame_features,
     project,
 )
 from facedyn.errors import (
@@ -500,15 +500,8 @@ def fit_face_model(
     for q in progress_iter(seqs, "speech features", unit="sequence", enabled=progress):
         c = clips[q.clip]
         if q.clip not in periodograms:
-            periodograms[q.clip] = frame_periodograms(
-                c.audio.samples,
-                c.audio.rate,
-                fps,
-                c.tracks.points.shape[0],
-                audio_params.window_ms,
-                audio_params.n_coeffs,
-                audio_params.log_power,
-                lead,
+            periodograms[q.clip] = frame_features(
+                c.audio.samples, c.audio.rate, fps, c.tracks.points.shape[0], audio_params, lead
             )
         Ps.append(periodograms[q.clip][q.start : q.stop])
     basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))
@@ -806,7 +799,7 @@ class Synthesizer:
         m = self.model
         ap = m.audio_params
         self._stream = StreamingPeriodogram(
-            rate, m.fps, ap.window_ms, ap.n_coeffs, ap.log_power, m.lead_ms
+            rate, m.fps, ap.window_ms, ap.n_coeffs, ap.log_power, m.lead_ms, params=ap
         )
         self._state = self._init_state()
         self._rng = _sample_seed(self.seed, self.sample)
