@@ -370,7 +370,7 @@ def test_a_basis_of_other_features_is_refused_by_project(rng):
     basis = AudioPCA(4).fit(A.frame_features(x, 16000, FPS, 40, p))
     u = project((x, 16000), basis, FPS, 40, p)
     assert u.shape == (40, 4)
-    with pytest.raises(AudioFeatureError, match="mfcc features|periodogram features"):
+    with pytest.raises(AudioFeatureError, match="periodogram features of params have 256"):
         project((x, 16000), basis, FPS, 40, AudioParams())
 
 
