@@ -162,22 +162,252 @@ def test_increment_kurtosis_gaussian_and_laplace(rng):
     assert math.isnan(ev.increment_kurtosis(np.ones((10, 3, 2))))
 
 
+def test_masked_samples_are_not_scored(rng):
+    """Filled samples (mask False) may hold anything, even NaN: the metrics ignore them."""
+    truth = _traj(rng, T=60, l=10)
+    synth = truth + rng.standard_normal(truth.shape) * 0.5
+    mask = rng.random(truth.shape[:2]) > 0.2
+    bad = truth.copy()
+    bad[~mask] = np.nan
+    keep = np.where(mask[:, :, None], truth, 0.0)
+    err = np.linalg.norm(truth - synth, axis=2)
+    assert ev.rmse_px(bad, synth, mask) == pytest.approx(np.sqrt(np.mean(err[mask] ** 2)))
+    mouth = np.arange(5)
+    assert ev.lmd(bad, synth, mouth, mask) == pytest.approx(err[:, mouth][mask[:, mouth]].mean())
+    step = mask[1:] & mask[:-1]
+    dv = np.linalg.norm(np.diff(truth, axis=0) - np.diff(synth, axis=0), axis=2)
+    assert ev.velocity_error(bad, synth, mask) == pytest.approx(np.sqrt(np.mean(dv[step] ** 2)))
+    assert ev.increment_kurtosis(bad, mask) == pytest.approx(ev.increment_kurtosis(keep, mask))
+    with pytest.raises(InvalidSignalError, match="NaN/Inf"):
+        ev.rmse_px(bad, synth)
+    with pytest.raises(InvalidSignalError, match="NaN/Inf at samples the mask scores"):
+        ev.rmse_px(bad, synth, np.ones(mask.shape, bool))
+    with pytest.raises(InvalidSignalError, match="scores no sample"):
+        ev.rmse_px(truth, synth, np.zeros(mask.shape, bool))
+
+
+# ---------------------------------------------------------------- scores of sampled motion
+def _normal_crps(y, mu, sd):
+    from scipy.stats import norm
+
+    z = (y - mu) / sd
+    return sd * (z * (2 * norm.cdf(z) - 1) + 2 * norm.pdf(z) - 1 / np.sqrt(np.pi))
+
+
+def test_energy_score_is_the_crps_in_one_dimension(rng):
+    """One point whose y never differs: the energy score is the CRPS of the x coordinate,
+    whose closed form for a Gaussian is known (Gneiting and Raftery 2007)."""
+    T, S = 6000, 20
+    y = rng.standard_normal(T) * 1.5
+    truth = np.zeros((T, 1, 2))
+    truth[:, 0, 0] = y
+    smp = np.zeros((S, T, 1, 2))
+    smp[:, :, 0, 0] = 0.3 + rng.standard_normal((S, T))
+    es = ev.energy_score(truth, smp)
+    assert es.mean() == pytest.approx(_normal_crps(y, 0.3, 1.0).mean(), rel=0.02)
+    # a point forecast: the Euclidean error
+    np.testing.assert_allclose(ev.energy_score(truth, smp[0]), np.abs(y - smp[0, :, 0, 0]))
+
+
+def test_scoring_rules_prefer_the_true_distribution(rng):
+    T, l, S = 300, 12, 20
+    mu = rng.standard_normal((T, l, 2)) * 3
+    truth = mu + rng.standard_normal((T, l, 2))
+    es, vs = {}, {}
+    for name, sd in (("true", 1.0), ("narrow", 0.3), ("wide", 3.0)):
+        smp = mu + sd * rng.standard_normal((S, T, l, 2))
+        es[name] = ev.energy_score(truth, smp).mean()
+        vs[name] = ev.variogram_score(truth, smp).mean()
+    es["mean"] = ev.energy_score(truth, mu).mean()
+    assert es["true"] < min(es["narrow"], es["wide"], es["mean"])
+    assert vs["true"] < min(vs["narrow"], vs["wide"])
+    assert np.all(ev.variogram_score(truth, truth[None]) == 0.0)
+
+
+def test_variogram_score_by_hand():
+    truth = np.array([[[0.0, 0.0], [4.0, 1.0]]])  # one frame, 2 points: coordinates 0, 0, 4, 1
+    smp = np.array([[[[0.0, 0.0], [1.0, 1.0]]], [[[0.0, 0.0], [9.0, 1.0]]]])
+    y = np.array([0.0, 0.0, 4.0, 1.0])
+    xs = [np.array([0.0, 0.0, 1.0, 1.0]), np.array([0.0, 0.0, 9.0, 1.0])]
+    total = 0.0
+    pairs = [(a, b) for a in range(4) for b in range(a + 1, 4)]
+    for a, b in pairs:
+        vx = np.mean([np.sqrt(abs(x[a] - x[b])) for x in xs])
+        total += (np.sqrt(abs(y[a] - y[b])) - vx) ** 2
+    assert ev.variogram_score(truth, smp)[0] == pytest.approx(total / len(pairs))
+    # point 1 unmeasured: only the pair (x0, y0) is left, and it matches
+    mask = np.array([[True, False]])
+    assert ev.variogram_score(truth, smp, mask)[0] == pytest.approx(0.0)
+
+
+def test_coverage_and_pit_of_calibrated_and_overconfident_samplers(rng):
+    T, l, S = 400, 15, 20
+    mu = rng.standard_normal((T, l, 2))
+    truth = mu + rng.standard_normal((T, l, 2))
+    good = mu + rng.standard_normal((S, T, l, 2))
+    narrow = mu + 0.3 * rng.standard_normal((S, T, l, 2))
+    assert ev.interval_coverage(truth, good, 0.5) == pytest.approx(0.5, abs=0.02)
+    assert ev.interval_coverage(truth, good, 0.9) == pytest.approx(0.9, abs=0.02)
+    assert ev.interval_coverage(truth, mu, 0.9) == 0.0  # a point forecast covers nothing
+    h_good = ev.pit_histogram(ev.pit_values(truth, good))
+    h_narrow = ev.pit_histogram(ev.pit_values(truth, narrow))
+    assert ev.pit_deviation(h_good) < 0.02
+    assert ev.pit_deviation(h_narrow) > 0.3
+    assert h_narrow[0] > 3 * h_narrow[5] and h_narrow[-1] > 3 * h_narrow[5]  # U shape
+    np.testing.assert_array_equal(
+        ev.pit_values(truth, good, seed=3), ev.pit_values(truth, good, seed=3)
+    )
+
+
+def test_spectrum_of_white_noise_and_log_spectral_distance(rng):
+    fps, T, sd = 25.0, 4000, 2.0
+    x = rng.standard_normal((T, 3)) * sd
+    f, p, n = ev.spectrum(x, np.ones(T, bool), fps, 32)
+    assert f[-1] == pytest.approx(fps / 2) and n > 100
+    np.testing.assert_allclose(p[1:-1].mean(), 2 * sd**2 / fps, rtol=0.05)  # one-sided PSD
+    assert ev.log_spectral_distance(p, 2 * p) == pytest.approx(10 * np.log10(2))
+    assert np.isnan(ev.log_spectral_distance(p, np.zeros_like(p)))
+    # runs shorter than a segment are left out; gaps split the runs
+    valid = np.ones(T, bool)
+    valid[::20] = False
+    assert ev.spectrum(x, valid, fps, 32)[2] == 0
+    assert ev.runs(np.array([0, 1, 1, 0, 1], bool)) == [(1, 3), (4, 5)]
+    assert ev.welch_length(25.0, 75) == 32 and ev.welch_length(60.0, 1000) == 64
+
+
+def test_velocity_wasserstein_of_scaled_increments(rng):
+    """W1(N(0, 1), N(0, s^2)) = |s - 1| E|Z| = |s - 1| sqrt(2 / pi)."""
+    T, l = 3000, 4
+    truth = np.cumsum(rng.standard_normal((T, l, 2)), axis=0)
+    smp = np.cumsum(2.0 * rng.standard_normal((3, T, l, 2)), axis=1)
+    assert ev.velocity_wasserstein(truth, smp) == pytest.approx(np.sqrt(2 / np.pi), rel=0.05)
+
+
 # -------------------------------------------------------------------------- baselines
-def test_baselines_recover_what_they_should(rng):
-    T, k, l = 300, 3, 5
+def test_cv_folds_hold_out_clips_or_time_blocks():
+    by_clip = ev.cv_pieces([10] * 12, groups=[0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10], n_folds=5)
+    assert [p.fold for p in by_clip[:4]] == [0, 0, 1, 2]
+    assert {(p.start, p.stop) for p in by_clip} == {(0, 10)}
+    blocks = ev.cv_pieces([100], n_folds=5)
+    assert [(p.start, p.stop, p.fold) for p in blocks] == [
+        (0, 20, 0),
+        (20, 40, 1),
+        (40, 60, 2),
+        (60, 80, 3),
+        (80, 100, 4),
+    ]
+
+
+def _fir_system(rng, n_seq=12, T=120):
+    """y1(t) = u(t + 2) (future context), y2 an AR(1) driven by u; small noise."""
+    us, ys = [], []
+    for _ in range(n_seq):
+        u = rng.standard_normal((T + 4, 1))
+        y1 = u[4:, 0]
+        y2 = lfilter([0.5], [1, -0.8], u[2:-2, 0])
+        us.append(u[2:-2])
+        ys.append(np.column_stack([y1, y2]) + 0.01 * rng.standard_normal((T, 2)))
+    return us, ys
+
+
+def test_lagged_ridge_finds_the_future_context(rng):
+    us, ys = _fir_system(rng)
+    b = ev.LaggedRidgeBaseline().fit(us, ys)
+    assert b.window_ >= 2
+    ut = rng.standard_normal((204, 1))
+    pred = b.predict(ut[2:-2])
+    np.testing.assert_allclose(pred[5:-5, 0], ut[9:199, 0], atol=0.15)
+    static = ev.LaggedRidgeBaseline(windows=(0,)).fit(us, ys)
+    assert static.cv_mse_[(0, static.alpha_)] > 5 * b.cv_mse_[(b.window_, b.alpha_)]
+    assert b.residual_cov_.shape == (2, 2) and np.all(np.linalg.eigvalsh(b.residual_cov_) > 0)
+
+
+def test_arx_recovers_an_ar_system_and_simulates_it(rng):
+    us, ys = [], []
+    for _ in range(10):
+        u = rng.standard_normal((150, 1))
+        y = lfilter([0.0, 0.4], [1, -0.7], u[:, 0])[:, None] + 0.01 * rng.standard_normal((150, 1))
+        us.append(u)
+        ys.append(y)
+    b = ev.ARXBaseline().fit(us, ys)
+    assert b.spectral_radius_ == pytest.approx(0.7, abs=0.05)
+    ut = rng.standard_normal((300, 1))
+    truth = lfilter([0.0, 0.4], [1, -0.7], ut[:, 0])
+    np.testing.assert_allclose(b.predict(ut)[20:, 0], truth[20:], atol=0.05)
+
+
+def test_mean_and_nearest_neighbour_and_their_residuals(rng):
+    T, k = 300, 3
     u = rng.standard_normal((T, k))
-    M = rng.standard_normal((k, 2 * l))
-    c = rng.uniform(50, 150, 2 * l)
-    pts = (u @ M + c + 1e-3 * rng.standard_normal((T, 2 * l))).reshape(T, l, 2)
-    b = ev.fit_baselines(u, pts)
-    u_new = rng.standard_normal((50, k))
-    pred = ev.predict_baselines(b, u_new)
-    np.testing.assert_allclose(pred["mean_shape"], np.broadcast_to(pts.mean(0), (50, l, 2)))
-    np.testing.assert_allclose(pred["ridge"], (u_new @ M + c).reshape(50, l, 2), atol=0.02)
+    y = u @ rng.standard_normal((k, 4)) + 7.0
+    m = ev.MeanShapeBaseline().fit([u[:150], u[150:]], [y[:150], y[150:]])
+    np.testing.assert_allclose(m.predict(u[:5]), np.broadcast_to(y.mean(0), (5, 4)))
+    nn = ev.NearestNeighbourBaseline().fit(u, y)
     idx = np.array([7, 0, 299, 42])
-    np.testing.assert_array_equal(b["nearest_neighbour"].predict(u[idx]), pts[idx])
+    np.testing.assert_array_equal(nn.predict(u[idx]), y[idx])
+    # out-of-fold residuals: not the zero an in-sample lookup would give
+    assert np.trace(nn.residual_cov_) > 0.01
     with pytest.raises(InvalidSignalError, match="frames"):
-        ev.RidgeBaseline().fit(u[:-1], pts)
+        ev.LaggedRidgeBaseline().fit(u[:-1], y)
+
+
+def test_sampled_baseline_has_the_residual_covariance(rng):
+    cov = np.array([[2.0, 0.6], [0.6, 1.0]])
+    s = ev.sample_gaussian(np.zeros((5000, 2)), cov, 4, rng)
+    assert s.shape == (4, 5000, 2)
+    np.testing.assert_allclose(np.cov(s.reshape(-1, 2).T), cov, atol=0.1)  # 20000 draws: sd 0.03
+
+
+@pytest.mark.skipif(not HAS_SIPPY, reason="sippy_unipi is a bench extra (make bench-install)")
+def test_n4sid_reaches_its_order_above_the_horizon(rng):
+    us, ys = _fir_system(rng, n_seq=6, T=200)
+    b = ev.N4SIDBaseline(order=6, horizon=3).fit(us, ys)
+    assert b.A_.shape == (6, 6)
+    assert b.info_["horizon"] == 7 and b.info_["glued"]
+
+
+# ---------------------------------------------------------------------------- bootstrap
+def test_paired_bootstrap_intervals_and_readings(rng):
+    n = 40
+    ref = rng.normal(1.0, 0.3, n)
+    units = []
+    for k in range(n):
+        units += [
+            {"unit": k, "method": "full", "energy_score": ref[k], "aperture_corr": 0.5},
+            {"unit": k, "method": "same", "energy_score": ref[k], "aperture_corr": 0.5},
+            {"unit": k, "method": "worse", "energy_score": ref[k] + 0.2, "aperture_corr": 0.4},
+            {
+                "unit": k,
+                "method": "noisy",
+                "energy_score": ref[k] + rng.normal(0, 0.3),
+                "aperture_corr": np.nan if k == 0 else 0.5,
+            },
+        ]
+    import pandas as pd
+
+    t = ev.compare_methods(pd.DataFrame(units), n_resamples=1000, seed=1).set_index(
+        ["method", "metric"]
+    )
+    assert t.loc[("same", "energy_score"), "reading"] == "tie"
+    assert t.loc[("same", "energy_score"), "diff_low"] == 0.0
+    w = t.loc[("worse", "energy_score")]
+    assert w["reading"] == "reference better" and w["reference_wins"] == 1.0
+    assert w["diff"] == pytest.approx(0.2) and w["diff_low"] == pytest.approx(0.2)
+    assert t.loc[("worse", "aperture_corr"), "reading"] == "reference better"  # higher is better
+    assert t.loc[("noisy", "aperture_corr"), "units"] == n - 1
+    full = t.loc[("full", "energy_score")]
+    assert full["value_low"] < ref.mean() < full["value_high"] and np.isnan(full["diff"])
+    again = ev.compare_methods(pd.DataFrame(units), n_resamples=1000, seed=1)
+    pd.testing.assert_frame_equal(again.set_index(["method", "metric"]), t)
+
+
+def test_bootstrap_interval_covers_the_true_mean(rng):
+    hits = 0
+    for _ in range(100):
+        x = rng.normal(0.0, 1.0, 30)
+        iv = ev.PairedBootstrap(30, 500, seed=int(rng.integers(1 << 30))).mean(x)
+        hits += iv.low < 0.0 < iv.high
+    assert 85 <= hits <= 99  # nominal 95 %
 
 
 # ----------------------------------------------------------------- evaluate_split
@@ -186,14 +416,16 @@ SPLIT_SEED = 20040511  # the conftest seed (module-scoped fixtures cannot use it
 
 @pytest.fixture(scope="module")
 def split():
-    """A FaceModel fitted on the first half of a synthetic, mostly speech-driven clip."""
+    """A FaceModel fitted on the first half of a synthetic, mostly speech-driven clip with
+    Laplace innovations; its second half scored with some samples marked filled."""
     from facedyn.audio import AudioParams, frame_periodograms
     from facedyn.media import Audio
+    from facedyn.protocol import EvaluateParams, TestPart, TrainingSet, half_split_units
     from facedyn.synthesis import FitParams, Synthesizer, TrainingClip, fit_face_model
     from facedyn.tracking import Tracks
 
     rng = np.random.default_rng(SPLIT_SEED)
-    rate, fps, T = 16000, 50.0, 1000
+    rate, fps, T = 16000, 50.0, 800
     n = int(T / fps * rate) + 400
     gate = np.repeat(rng.random(n // 800 + 1) > 0.4, 800)[:n]
     x = (rng.standard_normal(n) * gate * 0.2).astype(np.float32)
@@ -223,81 +455,148 @@ def split():
         FitParams(textures=False, seed=1),
     )
     u_all = Synthesizer(model).speech_input(audio, n_frames=T)
-    test_audio = Audio(x[int(h / fps * rate) :], rate)
     points = tr.points.astype(np.float64)
-    result = ev.evaluate_split(
-        model, points[:h], u_all[:h], points[h:], test_audio, n_samples=3, seed=SPLIT_SEED
+    train = TrainingSet(u=[u_all[:h]], points=[points[:h]], groups=[0])
+    truth = points[h:].copy()
+    mask = np.ones(truth.shape[:2], bool)
+    mask[40:60, 3] = False  # filled samples: whatever they hold must not count
+    truth[40:60, 3] = 1e6
+    truth[100:110] = np.nan  # frames outside the tracked segments
+    mask[100:110] = False
+    part = TestPart(
+        truth, mask, Audio(x[int(h / fps * rate) :], rate), half_split_units(T - h, fps, 1.0)
     )
-    return SimpleNamespace(model=model, points=points, h=h, result=result, fps=fps)
+    params = EvaluateParams(samples=20, sippy=False)
+    result = ev.evaluate_split(model, train, part, params, seed=SPLIT_SEED)
+    return SimpleNamespace(
+        model=model, train=train, part=part, result=result, fps=fps, h=h, params=params
+    )
 
 
 def test_evaluate_split_table_has_every_method_and_is_finite(split):
     tab = split.result.table
-    expected = [m for m in ev.METHODS if m != "n4sid_sippy" or HAS_SIPPY]
+    expected = [m for m in ev.METHODS if not m.startswith("n4sid_sippy")]
     assert list(tab["method"]) == expected
-    if not HAS_SIPPY:
-        assert "n4sid_sippy" in split.result.meta["skipped"]
+    assert "n4sid_sippy" in split.result.meta["skipped"]
     assert list(tab.columns) == ["method", *ev.COLUMNS]
-    numeric = tab.drop(columns="method")
-    # NaN only where documented: the mean shape has a constant aperture and no motion
-    nan_rows = set(tab["method"][numeric.isna().any(axis=1)])
-    assert nan_rows <= {"mean_shape"}
-    assert set(split.result.meta["undefined"]) == nan_rows
-    assert np.isfinite(numeric.loc[tab["method"] != "mean_shape"].to_numpy(float)).all()
     row = tab.set_index("method")
-    assert row.loc["truth", "rmse_px"] == 0.0
-    assert row.loc["gaussian", "samples"] == 3 and row.loc["deterministic", "samples"] == 1
+    assert row.loc["truth", "rmse_px"] == 0.0 and row.loc["truth", "energy_score"] == 0.0
+    assert row.loc["gaussian", "samples"] == 20 and row.loc["deterministic", "samples"] == 1
     assert row.loc["full", "diversity_px"] > 0 and row.loc["deterministic", "diversity_px"] == 0
+    model_rows = row.loc[["deterministic", "gaussian", "full", "lagged_ridge", "arx"]]
+    undefined = ["aperture_corr_landmarks", "pit_deviation"]  # no landmarks; point forecasts
+    assert np.isfinite(model_rows.drop(columns=undefined).to_numpy(float)).all()
+    assert np.isfinite(row.loc[["gaussian", "full"], "pit_deviation"]).all()
+    # NaN only where documented (the mean shape never moves; no landmark truth here)
+    for method, notes in split.result.meta["undefined"].items():
+        nan_cols = [c for c in ev.COLUMNS if np.isnan(float(row.loc[method, c]))]
+        assert all(any(n.startswith(c) for n in notes) for c in nan_cols), (method, nan_cols)
 
 
-def test_full_model_beats_mean_shape(split):
+def test_filled_samples_and_frames_outside_segments_are_excluded_and_counted(split):
+    meta = split.result.meta
+    assert meta["excluded"] == {
+        "frames_outside_segments": 10,
+        "filled_samples": 20,
+        "samples_in_segments": 390 * 24,
+    }
     row = split.result.table.set_index("method")
-    assert row.loc["full", "rmse_px"] < 0.9 * row.loc["mean_shape", "rmse_px"]
+    assert row.loc["full", "rmse_px"] < 10  # the 1e6 of the filled samples never entered
+    assert np.isnan(split.result.per_point_error["full"][100:110]).all()
+
+
+def test_the_sampled_model_beats_its_mean_on_the_energy_score(split):
+    """A proper score rewards the spread the point forecast lacks; RMSE does the reverse."""
+    row = split.result.table.set_index("method")
+    assert row.loc["full", "energy_score"] < row.loc["deterministic", "energy_score"]
     assert row.loc["deterministic", "rmse_px"] < row.loc["full", "rmse_px"]
-    assert row.loc["deterministic", "aperture_corr"] > 0.5
+    assert row.loc["full", "rmse_px"] < 0.5 * row.loc["mean_shape", "rmse_px"]
+    assert row.loc["deterministic", "aperture_corr"] > 0.8
+    assert row.loc["full", "coverage_90"] > 0.5 and row.loc["deterministic", "coverage_90"] == 0.0
+    # the sampled baselines are dispersed like their residuals: better ES than their mean
+    assert row.loc["lagged_ridge_sampled", "energy_score"] < row.loc["lagged_ridge", "energy_score"]
 
 
-def test_evaluation_arrays_and_consistency(split):
-    res = split.result
-    T_te, l = split.points.shape[0] - split.h, split.points.shape[1]
-    truth = split.points[split.h :]
-    for name in res.table["method"]:
-        assert res.synth[name].shape == (T_te, l, 2)
-        assert res.per_point_error[name].shape == (T_te, l)
-    row = res.table.set_index("method")
-    # single-sample rows: the table's RMSE is the metric of the stored synthesis
-    for name in ("ridge", "deterministic"):
-        assert row.loc[name, "rmse_px"] == pytest.approx(ev.rmse_px(truth, res.synth[name]))
-    np.testing.assert_allclose(res.synth["mean_shape"][0], split.points[: split.h].mean(0))
-    assert res.meta["n_train"] == split.h and res.meta["n_test"] == T_te
-    assert len(res.meta["mouth_idx"]) == 8
+def test_units_are_the_blocks_of_the_half_split(split):
+    units = split.result.units
+    assert sorted(set(units["unit"])) == list(range(8))
+    assert set(units.groupby("unit")["method"].count()) == {len(split.result.table)}
+    first = units[units["unit"] == 0].iloc[0]
+    assert (first["start"], first["stop"]) == (0, 50)
+    assert ev.half_split_units(420, 50.0, 1.0)[-1] == (350, 420)  # remainder < half a block joins
+    assert ev.half_split_units(430, 50.0, 1.0)[-1] == (400, 430)
 
 
-def test_evaluation_save_is_byte_identical(split, tmp_path):
-    a = (tmp_path / "a.tsv", tmp_path / "a.json")
-    b = (tmp_path / "b.tsv", tmp_path / "b.json")
+def test_evaluation_save_is_byte_identical_and_reproducible(split, tmp_path):
+    names = ("t.tsv", "m.json", "u.tsv")
+    a = [tmp_path / f"a{n}" for n in names]
+    b = [tmp_path / f"b{n}" for n in names]
     split.result.save(*a)
-    split.result.save(*b)
-    assert a[0].read_bytes() == b[0].read_bytes() and a[1].read_bytes() == b[1].read_bytes()
+    again = ev.evaluate_split(split.model, split.train, split.part, split.params, seed=SPLIT_SEED)
+    again.save(*b)
+    for x, y in zip(a, b, strict=True):
+        assert x.read_bytes() == y.read_bytes(), x.name
     import json
 
     doc = json.loads(a[1].read_text())
-    assert [r["method"] for r in doc["table"]] == list(split.result.table["method"])
     mean_row = next(r for r in doc["table"] if r["method"] == "mean_shape")
     assert mean_row["aperture_corr"] is None  # NaN -> null, documented in meta.undefined
-    assert "nan" in a[0].read_text()
 
 
-def test_evaluate_split_without_sippy_and_bad_inputs(split):
-    from facedyn.media import Audio
+def test_baselines_fitted_once_give_the_same_evaluation(split):
+    fitted = ev.fit_baselines(split.model, split.train, split.params)
+    other = ev.evaluate_split(
+        split.model, split.train, split.part, split.params, seed=SPLIT_SEED, baselines=fitted
+    )
+    import pandas as pd
 
-    pts, h = split.points, split.h
-    u = np.zeros((h, split.model.audio_basis.n_components_))
-    audio = Audio(np.zeros(16000 * 12, np.float32), 16000)
-    with pytest.raises(InvalidSignalError, match="train_u has"):
-        ev.evaluate_split(split.model, pts[:h], u[:-1], pts[h:], audio)
+    pd.testing.assert_frame_equal(other.table, split.result.table)
+    only = ev.evaluate_split(
+        split.model, split.train, split.part, split.params, seed=1, include_baselines=False
+    )
+    assert list(only.table["method"]) == ["truth", "deterministic", "gaussian", "full"]
+
+
+def test_evaluate_split_bad_inputs(split):
+    from facedyn.protocol import TestPart, TrainingSet
+
+    p = split.part
     with pytest.raises(InvalidSignalError, match="the model has"):
-        ev.evaluate_split(split.model, pts[:h, :-1], u, pts[h:], audio)
+        ev.evaluate_split(
+            split.model,
+            split.train,
+            TestPart(p.points[:, :-1], p.mask[:, :-1], p.audio, p.units),
+            split.params,
+        )
+    with pytest.raises(InvalidSignalError, match="no test sample is measured"):
+        ev.evaluate_split(
+            split.model,
+            split.train,
+            TestPart(p.points, np.zeros_like(p.mask), p.audio, p.units),
+            split.params,
+        )
+    with pytest.raises(InvalidSignalError, match="frames but points"):
+        TrainingSet(u=[np.zeros((5, 4))], points=[np.zeros((6, 24, 2))], groups=[0])
+    with pytest.raises(InvalidSignalError, match="outside"):
+        TestPart(p.points, p.mask, p.audio, [(0, 10**6)])
+
+
+def test_claims_are_measured_statements(split):
+    units = split.result.units.assign(unit=lambda d: d["unit"].astype(str))
+    summary = {"innovation_kurtosis": [2.5, 0.1], "innovation_normality_p": [1e-9, 0.4]}
+    c = ev.paper_claims(units, summary, n_resamples=500).set_index("id")
+    assert list(c.columns) == list(ev.CLAIM_COLUMNS)[1:]
+    assert bool(c.loc["innovations_non_gaussian", "holds"])
+    assert bool(c.loc["deterministic_follows_mouth_aperture_corr", "holds"])
+    assert bool(c.loc["goal_deterministic_rmse", "holds"])
+    assert bool(c.loc["goal_full_energy_below_deterministic", "holds"])
+    assert "full_beats_gaussian_energy_score" in c.index
+    gauss = {"innovation_kurtosis": [0.0], "innovation_normality_p": [0.5]}
+    assert (
+        not ev.paper_claims(units, gauss, n_resamples=200)
+        .set_index("id")
+        .loc["innovations_non_gaussian", "holds"]
+    )
 
 
 def test_compare_to_truth_reports_poles_orders_and_kurtosis(split, rng):
@@ -312,12 +611,63 @@ def test_compare_to_truth_reports_poles_orders_and_kurtosis(split, rng):
     assert det["order_true"] == 2 and det["order_identified"] == split.model.system.n_det_
     assert len(det["matched"]) == min(2, split.model.system.n_det_)
     assert len(det["matched"]) + len(det["unmatched_true"]) == 2
-    # the dominant speech-driven pole 0.7 is found
     best = min(p["abs_error"] for p in det["matched"])
-    assert best < 0.1
+    assert best < 0.1  # the dominant speech-driven pole 0.7 is found
     assert sto["order_true"] == 1
     assert out["innovations"]["mean_kurtosis_true"] == pytest.approx(3.0, abs=0.6)
     assert len(out["innovations"]["kurtosis_identified"]) == split.model.ica.n_components_
     import json
 
     json.dumps(out)  # serialisable as is
+
+
+# ------------------------------------------------------------------- stage-level helpers
+def test_sweep_validation_never_uses_test_frames():
+    from facedyn.stages import _validation_split
+
+    clips = [SimpleNamespace(frames=(0, 75), name=k) for k in range(10)]
+    fit, val = _validation_split(clips, {"kind": "clips"}, 0.2)
+    assert [c.name for c, _ in val] == [4, 9] and len(fit) == 8 and fit[0].name == 0
+    from facedyn.synthesis import TrainingClip
+
+    half = [TrainingClip(tracks=None, audio=None, frames=(0, 250))]
+    fit, val = _validation_split(half, {"kind": "half", "train_fraction": 0.5}, 0.2)
+    assert fit[0].frames == (0, 200) and val[0][1] == (200, 250)
+
+
+def test_summarize_writes_intervals_claims_and_html(tmp_path, rng):
+    import pandas as pd
+
+    from facedyn.stages import summarize
+
+    units = []
+    for clip in ("c1", "c2", "c3"):
+        d = tmp_path / clip
+        d.mkdir()
+        rows = []
+        for u in range(4):
+            for method, es in (("deterministic", 2.0), ("gaussian", 1.6), ("full", 1.5)):
+                rows.append(
+                    {
+                        "unit": u,
+                        "start": 25 * u,
+                        "stop": 25 * u + 25,
+                        "method": method,
+                        "energy_score": es + rng.normal(0, 0.05),
+                        "rmse_px": 1.0 + (method != "deterministic") * 0.3,
+                        "aperture_corr": 0.6,
+                    }
+                )
+        pd.DataFrame(rows).to_csv(d / "units.tsv", sep="\t", index=False)
+        units.append(d / "units.tsv")
+    model = tmp_path / "model.json"
+    model.write_text('{"innovation_kurtosis": [4.0], "innovation_normality_p": [1e-6]}')
+    out, claims, html = tmp_path / "m.tsv", tmp_path / "c.tsv", tmp_path / "m.html"
+    summarize([], out, units=units, model_json=model, claims=claims, html=html, n_resamples=300)
+    t = pd.read_csv(out, sep="\t").set_index(["method", "metric"])
+    row = t.loc[("gaussian", "energy_score")]
+    assert row["test_clips"] == 3 and row["units"] == 12
+    assert row["reading"] == "reference better"  # full (1.5) beats gaussian (1.6)
+    c = pd.read_csv(claims, sep="\t").set_index("id")
+    assert bool(c.loc["full_beats_gaussian_energy_score", "holds"])
+    assert "reference" in html.read_text() or "full wins" in html.read_text()

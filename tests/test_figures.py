@@ -111,13 +111,22 @@ def _calls(ica, image, points, film, metrics_table, sweep_table):
         "film": lambda p: F.plot_filmstrip(path=p, **film),
         "bars": lambda p: F.plot_metrics_bars(metrics_table, p),
         "sweep": lambda p: F.plot_sweep_heatmap(sweep_table, p, chosen=(3, 1), facet="u_dim"),
+        "pit": lambda p: F.plot_pit_histograms({"full": np.arange(10) + 3}, p),
+        "spectra": lambda p: F.plot_spectra(
+            {"aperture": np.arange(9.0), "velocity": np.arange(9.0)},
+            {k: {"truth": 1 / (1 + np.arange(9.0))} for k in ("aperture", "velocity")},
+            p,
+        ),
+        "scores": lambda p: F.plot_score_differences(_comparison_table(), p),
     }
 
 
 # --------------------------------------------------------------------------------------
 # files and reproducibility
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("kind", ["hist", "field", "trace", "film", "bars", "sweep"])
+@pytest.mark.parametrize(
+    "kind", ["hist", "field", "trace", "film", "bars", "sweep", "pit", "spectra", "scores"]
+)
 def test_writes_png_and_svg_reproducibly(
     kind, tmp_path, ica, image, points, film, metrics_table, sweep_table
 ):
@@ -408,3 +417,68 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path, points):
     with pytest.raises(InvalidSignalError):
         F.plot_error_field(np.zeros((5, 5, 3), np.uint8), truth, synth[:3], tmp_path / "f.png", 0)
     assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------
+# scores of sampled motion
+# --------------------------------------------------------------------------------------
+def _comparison_table() -> pd.DataFrame:
+    rows = []
+    for metric, sense in (("energy_score", "lower"), ("aperture_corr", "higher")):
+        for method, d in (("gaussian", 0.1), ("deterministic", 0.5), ("full", np.nan)):
+            rows.append(
+                {
+                    "method": method,
+                    "metric": metric,
+                    "sense": sense,
+                    "diff": d,
+                    "diff_low": d - 0.2,
+                    "diff_high": d + 0.1,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_pit_histograms_are_densities(capture):
+    F.plot_pit_histograms({"full": np.full(10, 5), "gaussian": np.arange(10) + 1}, "p.png")
+    (fig,) = capture
+    ax = fig.axes[0]
+    heights = [b.get_height() for b in ax.patches]
+    np.testing.assert_allclose(heights, 1.0)  # uniform counts: density 1 in every bin
+    assert "TV from uniform 0.000" in ax.get_title()
+    assert len(fig.axes) == 2
+    with pytest.raises(InvalidSignalError, match="no sampled method"):
+        F.plot_pit_histograms({}, "p.png")
+    with pytest.raises(InvalidSignalError, match="non-negative bin counts"):
+        F.plot_pit_histograms({"full": np.zeros(10)}, "p.png")
+
+
+def test_spectra_draw_truth_first_and_skip_undefined(capture):
+    f = np.linspace(0, 12.5, 17)
+    psd = {"truth": 1 / (1 + f), "full": 2 / (1 + f), "mean_shape": np.zeros(17)}
+    F.plot_spectra({"aperture": f, "velocity": f}, {"aperture": psd, "velocity": psd}, "s.png")
+    (fig,) = capture
+    labels = [ln.get_label() for ln in fig.axes[0].lines]
+    assert labels == ["truth", "full"]  # the motionless method has no log spectrum
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_xdata(), f[1:])
+
+
+def test_score_differences_show_intervals(capture):
+    F.plot_score_differences(_comparison_table(), "d.png")
+    (fig,) = capture
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["gaussian", "deterministic"]
+    assert "lower is better" in ax.get_title()
+    assert "higher is better" in fig.axes[1].get_title()
+    with pytest.raises(InvalidSignalError, match="none of the metrics"):
+        F.plot_score_differences(_comparison_table(), "d.png", metrics=("rmse_px",))
+
+
+def test_point_error_trace_draws_unmeasured_frames_as_gaps(capture):
+    e = np.linspace(1.0, 2.0, 50)
+    e[10:20] = np.nan
+    F.plot_point_error_trace(e, 25.0, "u.png", point_index=3)
+    (fig,) = capture
+    assert "mean 1.5" in fig.axes[0].get_legend().get_texts()[0].get_text()
+    with pytest.raises(InvalidSignalError, match="NaN"):
+        F.plot_point_error_trace(np.full(5, np.nan), 25.0, "u.png", 0)

@@ -36,7 +36,10 @@ __all__ = [
     "plot_filmstrip",
     "plot_innovation_histograms",
     "plot_metrics_bars",
+    "plot_pit_histograms",
     "plot_point_error_trace",
+    "plot_score_differences",
+    "plot_spectra",
     "plot_sweep_heatmap",
     "save_figure",
     "typical_component",
@@ -144,8 +147,11 @@ def _as_trajectories(x: ArrayLike, what: str) -> NDArray[np.float64]:
     return arr
 
 
-def _as_series(x: ArrayLike, what: str, n: int | None = None) -> NDArray[np.float64]:
-    """Validate a finite 1-D series (of length ``n`` if given)."""
+def _as_series(
+    x: ArrayLike, what: str, n: int | None = None, gaps: bool = False
+) -> NDArray[np.float64]:
+    """Validate a finite 1-D series (of length ``n`` if given; NaN allowed with ``gaps``, as
+    long as some value is finite)."""
     arr = _as_array(x, what)
     if arr.ndim != 1 or arr.shape[0] < 1:
         raise InvalidSignalError(
@@ -157,6 +163,8 @@ def _as_series(x: ArrayLike, what: str, n: int | None = None) -> NDArray[np.floa
             f"{what} has {arr.shape[0]} samples but the reference series has {n}; pass series "
             "over the same frames."
         )
+    if gaps and np.isfinite(arr).any() and not np.isinf(arr).any():
+        return arr
     _finite(arr, what)
     return arr
 
@@ -521,7 +529,8 @@ def plot_point_error_trace(
     Parameters
     ----------
     errors : array_like of shape (T,)
-        Error of point ``point_index`` in every frame, in pixels (e.g. ``||s_j(t) - y_j(t)||``).
+        Error of point ``point_index`` in every frame, in pixels (e.g. ``||s_j(t) - y_j(t)||``);
+        NaN where the point was not measured (drawn as a gap).
     fps : float
         Frame rate; frame ``t`` is drawn at ``t / fps`` seconds.
     path : str or os.PathLike
@@ -549,7 +558,7 @@ def plot_point_error_trace(
     P. Saisan, A. Bissacco, A. Chiuso, S. Soatto, "Modeling and Synthesis of Facial Motion
     Driven by Speech", ECCV 2004, section 6, Fig. 3.
     """
-    e = _as_series(errors, "errors")
+    e = _as_series(errors, "errors", gaps=True)
     fps = _positive(fps, "fps")
     point_index = _index(point_index, "point_index")
     series = {str(label): e}
@@ -559,7 +568,7 @@ def plot_point_error_trace(
                 f"baseline name {name!r} repeats the label of another series; give each a "
                 "distinct name."
             )
-        series[str(name)] = _as_series(values, f"others[{name!r}]", e.shape[0])
+        series[str(name)] = _as_series(values, f"others[{name!r}]", e.shape[0], gaps=True)
     t = np.arange(e.shape[0]) / fps
     with matplotlib.rc_context(_STYLE):
         fig = Figure(figsize=(6.4, 2.9))
@@ -572,13 +581,13 @@ def plot_point_error_trace(
                 ls=_LINESTYLES[i % len(_LINESTYLES)],
                 lw=1.6 if i == 0 else 1.1,
                 zorder=3 if i == 0 else 2,
-                label=f"{name} (mean {float(np.mean(v)):.2f} px)",
+                label=f"{name} (mean {float(np.nanmean(v)):.2f} px)",
             )
         ax.set_xlabel("time (s)")
         ax.set_ylabel("error (px)")
         ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0 / fps)
-        lo = min(0.0, min(float(v.min()) for v in series.values()))
-        hi = max(float(v.max()) for v in series.values())
+        lo = min(0.0, min(float(np.nanmin(v)) for v in series.values()))
+        hi = max(float(np.nanmax(v)) for v in series.values())
         ax.set_ylim(lo, hi * 1.08 if hi > 0 else 1.0)
         ax.grid(True, color="0.9", lw=0.6)
         ax.set_axisbelow(True)
@@ -1067,4 +1076,202 @@ def plot_sweep_heatmap(
         cb.set_label(_label(value))
         what = "higher is better" if higher_better else "lower is better"
         fig.suptitle(f"Validation {_label(value).split(' (')[0]} over the order grid ({what})")
+        _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# scores of sampled motion: calibration, spectra, differences from the paper's model
+# --------------------------------------------------------------------------------------
+def plot_pit_histograms(counts: Mapping[str, ArrayLike], path: PathLike) -> None:
+    """PIT histograms of the sampled methods, one panel each (calibration).
+
+    Parameters
+    ----------
+    counts : dict of str to array_like of shape (K,)
+        Counts of the probability integral transform of every scored coordinate in ``K``
+        equal bins of [0, 1] (:func:`facedyn.scores.pit_histogram`), per method.
+    path : str or os.PathLike
+
+    Raises
+    ------
+    InvalidSignalError
+        No method, or counts that are not 1-D non-negative with a positive total.
+
+    Notes
+    -----
+    Bars are densities (1 = uniform, the dashed line). What to look for: a flat histogram
+    (calibrated); a U shape means the samples spread too little (under-dispersed), a hump too
+    much, a slope a bias. The title of each panel gives the total-variation distance from
+    uniform (:func:`facedyn.scores.pit_deviation`).
+    """
+    from facedyn.scores import pit_deviation
+
+    if not counts:
+        raise InvalidSignalError("counts is empty: no sampled method to draw.")
+    items = []
+    for name, c in counts.items():
+        arr = _as_array(c, f"counts[{name!r}]")
+        if arr.ndim != 1 or arr.size < 2 or np.any(arr < 0) or arr.sum() <= 0:
+            raise InvalidSignalError(
+                f"counts[{name!r}] must be non-negative bin counts of shape (K >= 2,) with a "
+                f"positive total, got shape {arr.shape}."
+            )
+        items.append((str(name), arr))
+    n = len(items)
+    cols = min(4, n)
+    rows = math.ceil(n / cols)
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(2.5 * cols + 0.4, 2.1 * rows + 0.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
+        for i, (name, c) in enumerate(items):
+            ax = axes[i]
+            k = c.size
+            dens = c / c.sum() * k
+            ax.bar(
+                (np.arange(k) + 0.5) / k,
+                dens,
+                width=1.0 / k,
+                color=OKABE_ITO[i % 8],
+                edgecolor="black",
+                lw=0.4,
+            )
+            ax.axhline(1.0, color="black", ls="--", lw=0.8)
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, max(2.0, float(dens.max()) * 1.1))
+            ax.set_title(f"{name}\nTV from uniform {pit_deviation(c):.3f}", fontsize=8.5)
+            ax.set_xlabel("PIT")
+            if i % cols == 0:
+                ax.set_ylabel("density")
+        for ax in axes[n:]:
+            ax.set_axis_off()
+        fig.suptitle("Calibration: PIT of the truth among the samples (flat = calibrated)")
+        _save(fig, path)
+
+
+def plot_spectra(
+    freqs: Mapping[str, ArrayLike], psd: Mapping[str, Mapping[str, ArrayLike]], path: PathLike
+) -> None:
+    """Power spectra of the lip aperture and of the point velocities, truth against methods.
+
+    Parameters
+    ----------
+    freqs : dict with keys "aperture", "velocity" of array_like of shape (F,)
+        Frequencies in Hz.
+    psd : dict with keys "aperture", "velocity" of dict of str to array_like of shape (F,)
+        Per method (``truth`` drawn in black), e.g. averaged over the test clips.
+    path : str or os.PathLike
+
+    Notes
+    -----
+    Log-log axes without the DC bin; a method drawn as NaN (e.g. the mean shape, whose
+    aperture never moves) is left out. What to look for: the sampled motion following the
+    truth's spectrum at high frequencies, where the conditional mean (the deterministic part)
+    falls below it.
+    """
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(10.0, 3.8), layout="constrained")
+        axes = fig.subplots(1, 2)
+        for ax, kind, title in zip(
+            axes,
+            ("aperture", "velocity"),
+            ("lip aperture (px$^2$/Hz)", "point velocity ((px/frame)$^2$/Hz)"),
+            strict=True,
+        ):
+            f = _as_array(freqs.get(kind, []), f"freqs[{kind!r}]").reshape(-1)
+            by = psd.get(kind, {})
+            drawn = 0
+            for i, (name, p) in enumerate(sorted(by.items(), key=lambda kv: kv[0] != "truth")):
+                v = _as_array(p, f"psd[{kind!r}][{name!r}]").reshape(-1)
+                if (
+                    v.size != f.size
+                    or v.size < 2
+                    or not np.all(np.isfinite(v[1:]))
+                    or np.any(v[1:] <= 0)
+                ):
+                    continue
+                style = (
+                    {"color": "black", "lw": 2.0}
+                    if name == "truth"
+                    else {
+                        "color": OKABE_ITO[i % 8],
+                        "ls": _LINESTYLES[i % len(_LINESTYLES)],
+                        "lw": 1.1,
+                    }
+                )
+                ax.loglog(f[1:], v[1:], label=name, **style)
+                drawn += 1
+            ax.set_xlabel("frequency (Hz)")
+            ax.set_title(title)
+            ax.grid(True, which="both", color="0.92", lw=0.5)
+            if drawn:
+                ax.legend(fontsize=6.5, ncol=2)
+        fig.suptitle("Power spectra, truth against the methods (mean over the test clips)")
+        _save(fig, path)
+
+
+#: Metrics of the score-difference figure, in panel order.
+SCORE_PANELS = (
+    "energy_score",
+    "variogram_score",
+    "rmse_px",
+    "aperture_corr",
+    "lsd_aperture_db",
+    "lsd_velocity_db",
+    "w1_velocity_px",
+    "kurtosis_gap",
+)
+
+
+def plot_score_differences(
+    table: Any, path: PathLike, metrics: Sequence[str] = SCORE_PANELS
+) -> None:
+    """Difference of every method from the paper's model with its 95 % bootstrap interval.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Long comparison table (:func:`facedyn.bootstrap.compare_methods`): ``method``,
+        ``metric``, ``diff``, ``diff_low``, ``diff_high``, ``sense``.
+    path : str or os.PathLike
+    metrics : sequence of str
+        One panel each (those absent from the table are skipped).
+
+    Notes
+    -----
+    A point right of 0 means the method's value is larger than the paper's model's; for a
+    loss (the title says "lower is better") that is the model winning. An interval crossing 0
+    is a tie.
+    """
+    _check_table(table, ("method", "metric", "diff", "diff_low", "diff_high", "sense"), "table")
+    metrics = [m for m in metrics if (table["metric"] == m).any()]
+    if not metrics:
+        raise InvalidSignalError("table has none of the metrics to draw.")
+    cols = min(4, len(metrics))
+    rows = math.ceil(len(metrics) / cols)
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(3.2 * cols + 0.6, 3.4 * rows + 0.4), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
+        for ax, m in zip(axes, metrics, strict=False):
+            sub = table[(table["metric"] == m) & np.isfinite(_numeric(table, "diff", "table"))]
+            y = np.arange(len(sub))
+            d = sub["diff"].to_numpy(float)
+            lo = d - sub["diff_low"].to_numpy(float)
+            hi = sub["diff_high"].to_numpy(float) - d
+            err = np.nan_to_num(np.vstack([lo, hi]))
+            ax.errorbar(
+                d, y, xerr=err, fmt="o", ms=3.5, color=OKABE_ITO[0], ecolor="0.3", capsize=2, lw=0.9
+            )
+            ax.axvline(0.0, color="black", lw=0.8)
+            ax.set_yticks(y, [str(v) for v in sub["method"]], fontsize=7)
+            ax.invert_yaxis()
+            sense = str(sub["sense"].iloc[0]) if len(sub) else ""
+            what = {"lower": "lower is better", "higher": "higher is better"}.get(
+                sense, f"closer to {sense} is better"
+            )
+            ax.set_title(f"{_label(m)}\n({what})", fontsize=8.5)
+            ax.set_xlabel("method - full")
+            ax.grid(True, axis="x", color="0.9", lw=0.6)
+        for ax in axes[len(metrics) :]:
+            ax.set_axis_off()
+        fig.suptitle("Every method against the paper's model (95 % paired-bootstrap intervals)")
         _save(fig, path)

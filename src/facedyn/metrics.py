@@ -20,18 +20,20 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
 from facedyn.errors import InvalidSignalError
 
 __all__ = [
+    "LIP_RADIUS",
     "AVOffset",
     "aperture_correlation",
+    "aperture_frames",
     "audio_envelope",
     "av_offset",
     "diversity",
     "increment_kurtosis",
     "lip_aperture",
+    "lip_points",
     "lip_vertex_error",
     "lmd",
     "mouth_points",
@@ -39,6 +41,8 @@ __all__ = [
     "normalized_rmse",
     "per_point_error",
     "rmse_px",
+    "series_correlation",
+    "step_mask",
     "velocity_error",
 ]
 
@@ -58,14 +62,68 @@ def _points(x: ArrayLike, what: str) -> NDArray[np.float64]:
     return a
 
 
-def _pair(truth: ArrayLike, synth: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    t, s = _points(truth, "truth"), _points(synth, "synth")
+def _mask(mask: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    """The scored samples, (T, l) bool (all of them when ``mask`` is None)."""
+    if mask is None:
+        return np.ones(shape, bool)
+    m = np.asarray(mask)
+    if m.shape != shape or m.dtype != np.bool_:
+        raise InvalidSignalError(
+            f"mask must be a boolean array of shape {shape} (frames, points), got "
+            f"{m.dtype} of shape {m.shape}; pass Tracks.valid of the scored frames."
+        )
+    return m
+
+
+def _masked_truth(
+    truth: ArrayLike, mask: ArrayLike | None
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Truth with its unscored samples set to 0 (they may be NaN) and the mask."""
+    a = np.asarray(truth, dtype=np.float64)
+    if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise InvalidSignalError(
+            f"truth must have shape (n_frames, n_points, 2) in pixels, got shape {a.shape}; "
+            "pass point trajectories with time on axis 0."
+        )
+    if mask is None:
+        return _points(a, "truth"), np.ones(a.shape[:2], bool)
+    m = _mask(mask, a.shape[:2])
+    if not np.all(np.isfinite(a[m])):
+        raise InvalidSignalError(
+            "truth contains NaN/Inf at samples the mask scores; leave unmeasured samples out "
+            "of the mask (Tracks.valid)."
+        )
+    return np.where(m[:, :, None], a, 0.0), m
+
+
+def _pair(
+    truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Truth (unscored samples 0), synthesis (finite) and the mask of scored samples."""
+    t, m = _masked_truth(truth, mask)
+    s = _points(synth, "synth")
     if t.shape != s.shape:
         raise InvalidSignalError(
             f"truth has shape {t.shape} but synth has shape {s.shape}; synthesize exactly the "
             "frames and points of the truth (n_frames=..., the model's point set)."
         )
-    return t, s
+    return t, s, m
+
+
+def _no_samples(what: str) -> InvalidSignalError:
+    return InvalidSignalError(
+        f"{what}: the mask scores no sample (every sample is filled or outside the tracked "
+        "segments); there is nothing to compare."
+    )
+
+
+def step_mask(mask: ArrayLike) -> NDArray[np.bool_]:
+    """Samples whose increment ``p[t] - p[t - 1]`` is measured at both ends, (T - 1, l) bool.
+
+    Frames outside the tracked segments are unscored, so an increment never spans a cut.
+    """
+    m = np.asarray(mask, bool)
+    return m[1:] & m[:-1]
 
 
 def _index(idx: ArrayLike, n_points: int, what: str = "mouth_idx") -> NDArray[np.intp]:
@@ -96,29 +154,34 @@ def per_point_error(truth: ArrayLike, synth: ArrayLike) -> NDArray[np.float64]:
     ndarray of shape (T, l)
         ``||truth[t, i] - synth[t, i]||``, the quantity of the paper's Fig. 3 (right).
     """
-    t, s = _pair(truth, synth)
+    t, s, _ = _pair(truth, synth)
     return np.linalg.norm(t - s, axis=2)
 
 
-def rmse_px(truth: ArrayLike, synth: ArrayLike) -> float:
+def rmse_px(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None) -> float:
     """Root-mean-square point position error over frames and points, px.
 
     Parameters
     ----------
     truth, synth : array_like of shape (T, l, 2)
+        ``truth`` may be NaN where ``mask`` is False.
+    mask : array_like of bool, shape (T, l), optional
+        Samples to score (the measured ones, ``Tracks.valid`` inside the segments); default all.
 
     Returns
     -------
     float
-        ``sqrt(mean_{t, i} ||truth[t, i] - synth[t, i]||^2)``. A constant shift by a vector of
-        length ``d`` gives exactly ``d``.
+        ``sqrt(mean_{(t, i) in mask} ||truth[t, i] - synth[t, i]||^2)``. A constant shift by a
+        vector of length ``d`` gives exactly ``d``.
 
     Notes
     -----
     The error measure of the paper's cross-validation (section 6, Fig. 3).
     """
-    t, s = _pair(truth, synth)
-    return float(np.sqrt(np.mean(np.sum((t - s) ** 2, axis=2))))
+    t, s, m = _pair(truth, synth, mask)
+    if not m.any():
+        raise _no_samples("rmse_px")
+    return float(np.sqrt(np.mean(np.sum((t - s) ** 2, axis=2)[m])))
 
 
 def mouth_width(points_ref: ArrayLike, mouth_idx: ArrayLike) -> float:
@@ -219,32 +282,41 @@ def mouth_points(
     return np.sort(cand[order[:n]]).astype(np.intp)
 
 
-def lmd(truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike) -> float:
+def lmd(
+    truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike, mask: ArrayLike | None = None
+) -> float:
     """Landmark distance of the mouth (LMD), px.
 
     Returns
     -------
     float
-        ``mean_{t, i in mouth} ||truth[t, i] - synth[t, i]||`` (mean Euclidean distance).
+        ``mean_{t, i in mouth} ||truth[t, i] - synth[t, i]||`` (mean Euclidean distance) over
+        the scored samples (``mask``, default all).
 
     References
     ----------
     L. Chen, Z. Li, R. K. Maddox, Z. Duan, C. Xu, "Lip movements generation at a glance",
     ECCV 2018.
     """
-    t, s = _pair(truth, synth)
+    t, s, m = _pair(truth, synth, mask)
     idx = _index(mouth_idx, t.shape[1])
-    return float(np.mean(np.linalg.norm(t[:, idx] - s[:, idx], axis=2)))
+    mm = m[:, idx]
+    if not mm.any():
+        raise _no_samples("lmd")
+    return float(np.mean(np.linalg.norm(t[:, idx] - s[:, idx], axis=2)[mm]))
 
 
-def lip_vertex_error(truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike) -> float:
+def lip_vertex_error(
+    truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike, mask: ArrayLike | None = None
+) -> float:
     """Lip vertex error (LVE), px^2.
 
     Returns
     -------
     float
         ``mean_t max_{i in mouth} ||truth[t, i] - synth[t, i]||^2``: the worst squared lip
-        error of each frame, averaged over frames.
+        error of each frame, averaged over frames (over the scored mouth samples of the frames
+        that have any, with ``mask``).
 
     References
     ----------
@@ -252,25 +324,34 @@ def lip_vertex_error(truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike) -
     from speech using cross-modality disentanglement", ICCV 2021; Y. Fan et al.,
     "FaceFormer: speech-driven 3D facial animation with transformers", CVPR 2022.
     """
-    t, s = _pair(truth, synth)
+    t, s, m = _pair(truth, synth, mask)
     idx = _index(mouth_idx, t.shape[1])
-    return float(np.mean(np.max(np.sum((t[:, idx] - s[:, idx]) ** 2, axis=2), axis=1)))
+    mm = m[:, idx]
+    rows = mm.any(axis=1)
+    if not rows.any():
+        raise _no_samples("lip_vertex_error")
+    err = np.where(mm, np.sum((t[:, idx] - s[:, idx]) ** 2, axis=2), -np.inf)
+    return float(np.mean(np.max(err[rows], axis=1)))
 
 
-def velocity_error(truth: ArrayLike, synth: ArrayLike) -> float:
+def velocity_error(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None) -> float:
     """RMS error of the frame-to-frame velocities, px/frame.
 
     Returns
     -------
     float
         ``sqrt(mean_{t >= 1, i} ||dtruth[t, i] - dsynth[t, i]||^2)`` with
-        ``dp[t] = p[t] - p[t - 1]``. Zero for any constant offset; needs ``T >= 2``.
+        ``dp[t] = p[t] - p[t - 1]``, over the increments measured at both ends
+        (:func:`step_mask`). Zero for any constant offset; needs ``T >= 2``.
     """
-    t, s = _pair(truth, synth)
+    t, s, m = _pair(truth, synth, mask)
     if t.shape[0] < 2:
         raise InvalidSignalError("velocity_error needs at least 2 frames.")
+    sm = step_mask(m)
+    if not sm.any():
+        raise _no_samples("velocity_error")
     d = np.diff(t, axis=0) - np.diff(s, axis=0)
-    return float(np.sqrt(np.mean(np.sum(d**2, axis=2))))
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=2)[sm])))
 
 
 def lip_aperture(
@@ -328,17 +409,95 @@ def _pearson(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     return float(np.clip(ac @ bc / (np.linalg.norm(ac) * np.linalg.norm(bc)), -1.0, 1.0))
 
 
-def aperture_correlation(truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike) -> float:
+#: Points within this many mouth widths of a lip landmark are lip points (:func:`lip_points`).
+LIP_RADIUS = 0.2
+_UPPER_LIP = (49, 50, 51, 52, 53, 61, 62, 63)
+_LOWER_LIP = (55, 56, 57, 58, 59, 65, 66, 67)
+
+
+def lip_points(
+    reference_points: ArrayLike, reference_landmarks: ArrayLike, radius: float = LIP_RADIUS
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Points on the upper and on the lower lip, by the 68 landmarks of the reference frame.
+
+    Parameters
+    ----------
+    reference_points : array_like of shape (l, 2)
+        The point set on the reference frame.
+    reference_landmarks : array_like of shape (68, 2)
+        The landmarks of the same frame (iBUG 300-W order, :mod:`facedyn.landmarks`).
+    radius : float, default 0.2
+        In mouth widths (landmark corner 48 to corner 54).
+
+    Returns
+    -------
+    upper_idx, lower_idx : ndarray of int
+        Points whose nearest lip landmark (48-67) is on the upper lip (49-53, 61-63),
+        respectively the lower lip (55-59, 65-67), and lies within ``radius`` mouth widths.
+        With them :func:`lip_aperture` measures the opening (mean y of the lower lip minus the
+        upper's), which follows the landmark detector's inner-lip opening (on GRID s1 test
+        clips r = 0.83-0.96) where the spread of the most-moving points does not.
+
+    Raises
+    ------
+    InvalidSignalError
+        Fewer than two points on either lip (the point set does not cover the mouth).
+    """
+    ref = _points(np.asarray(reference_points, dtype=np.float64)[None], "reference_points")[0]
+    lm = np.asarray(reference_landmarks, dtype=np.float64)
+    if lm.shape != (68, 2) or not np.all(np.isfinite(lm)):
+        raise InvalidSignalError(
+            f"reference_landmarks must be 68 finite (x, y) points, got shape {lm.shape}."
+        )
+    lips = np.arange(48, 68)
+    width = float(np.linalg.norm(lm[54] - lm[48]))
+    d = np.linalg.norm(ref[:, None] - lm[lips][None], axis=2)
+    nearest, dist = lips[np.argmin(d, axis=1)], d.min(axis=1)
+    close = dist < float(radius) * width
+    upper = np.flatnonzero(close & np.isin(nearest, _UPPER_LIP))
+    lower = np.flatnonzero(close & np.isin(nearest, _LOWER_LIP))
+    if upper.size < 2 or lower.size < 2:
+        raise InvalidSignalError(
+            f"only {upper.size} upper-lip and {lower.size} lower-lip points lie within "
+            f"{radius:g} mouth widths of the lip landmarks; the point set does not cover the "
+            "mouth (check the tracking mask)."
+        )
+    return upper.astype(np.intp), lower.astype(np.intp)
+
+
+def aperture_frames(mask: ArrayLike, mouth_idx: ArrayLike) -> NDArray[np.bool_]:
+    """Frames (T,) whose mouth points are all measured: the truth's aperture is defined there."""
+    m = np.asarray(mask, bool)
+    return m[:, _index(mouth_idx, m.shape[1])].all(axis=1)
+
+
+def aperture_correlation(
+    truth: ArrayLike, synth: ArrayLike, mouth_idx: ArrayLike, mask: ArrayLike | None = None
+) -> float:
     """Pearson correlation of the lip-aperture series of truth and synthesis.
 
     Returns
     -------
     float
-        ``corr(lip_aperture(truth), lip_aperture(synth))`` in ``[-1, 1]``; NaN when either
-        aperture is constant (the correlation is undefined, e.g. for the mean shape).
+        ``corr(lip_aperture(truth), lip_aperture(synth))`` in ``[-1, 1]`` over the frames whose
+        mouth points are all measured (:func:`aperture_frames`); NaN when either aperture is
+        constant (the correlation is undefined, e.g. for the mean shape) or fewer than 3 frames
+        qualify.
     """
-    t, s = _pair(truth, synth)
-    return _pearson(lip_aperture(t, mouth_idx), lip_aperture(s, mouth_idx))
+    t, s, m = _pair(truth, synth, mask)
+    f = aperture_frames(m, mouth_idx)
+    if f.sum() < 3:
+        return math.nan
+    return _pearson(lip_aperture(t[f], mouth_idx), lip_aperture(s[f], mouth_idx))
+
+
+def series_correlation(a: ArrayLike, b: ArrayLike) -> float:
+    """Pearson correlation of two series over the frames where both are finite (NaN if < 3)."""
+    x, y = np.asarray(a, np.float64).reshape(-1), np.asarray(b, np.float64).reshape(-1)
+    if x.shape != y.shape:
+        raise InvalidSignalError(f"the series have {x.size} and {y.size} frames; give both.")
+    ok = np.isfinite(x) & np.isfinite(y)
+    return _pearson(x[ok], y[ok]) if ok.sum() >= 3 else math.nan
 
 
 def audio_envelope(
@@ -438,11 +597,18 @@ def av_offset(
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(e))):
         raise InvalidSignalError("aperture or envelope contains NaN/Inf.")
     best_c, best_k = -math.inf, 0
+    scale_a = max(1.0, float(np.abs(a).max(initial=0.0)))
+    scale_e = max(1.0, float(np.abs(e).max(initial=0.0)))
     for lag in range(-k, k + 1):
         x = a[max(0, -lag) : a.size - max(0, lag)]
         y = e[max(0, lag) : e.size - max(0, -lag)]
-        c = _pearson(x, y)
-        if not math.isnan(c) and c > best_c:
+        xc, yc = x - x.mean(), y - y.mean()
+        nx, ny = float(np.sqrt(xc @ xc)), float(np.sqrt(yc @ yc))
+        # constant (to rounding) on this overlap: the correlation is undefined
+        if nx <= 1e-9 * scale_a * math.sqrt(x.size) or ny <= 1e-9 * scale_e * math.sqrt(y.size):
+            continue
+        c = float(np.clip(xc @ yc / (nx * ny), -1.0, 1.0))
+        if c > best_c:
             best_c, best_k = c, lag
     if best_c == -math.inf:
         raise InvalidSignalError(
@@ -476,12 +642,14 @@ def diversity(samples: ArrayLike) -> float:
     return float(np.mean(np.sqrt(np.mean(np.sum(d**2, axis=3), axis=(0, 2)))))
 
 
-def increment_kurtosis(points: ArrayLike) -> float:
+def increment_kurtosis(points: ArrayLike, mask: ArrayLike | None = None) -> float:
     """Excess kurtosis of the motion increments, pooled over points and coordinates.
 
     Parameters
     ----------
     points : array_like of shape (T, l, 2)
+    mask : array_like of bool, shape (T, l), optional
+        Scored samples; only increments measured at both ends count (:func:`step_mask`).
 
     Returns
     -------
@@ -496,15 +664,20 @@ def increment_kurtosis(points: ArrayLike) -> float:
     The paper's argument for ICA innovations (section 4.2) is that facial motion is not
     Gaussian; this compares the heavy tails of the synthesized and the true motion.
     """
-    p = _points(points, "points")
+    p, m = _masked_truth(points, mask)
     if p.shape[0] < 3:
         raise InvalidSignalError("increment_kurtosis needs at least 3 frames.")
+    sm = np.repeat(step_mask(m), 2, axis=1)  # (T - 1, 2 l) per coordinate
     d = np.diff(p, axis=0).reshape(p.shape[0] - 1, -1)
-    d = d - d.mean(axis=0)
-    sd = d.std(axis=0)
+    n = sm.sum(axis=0)
+    mean = np.where(n > 0, np.sum(np.where(sm, d, 0.0), axis=0) / np.maximum(n, 1), 0.0)
+    d = np.where(sm, d - mean, 0.0)
+    sd = np.sqrt(np.sum(d**2, axis=0) / np.maximum(n, 1))
     scale = max(1.0, float(np.abs(p).max()))
-    keep = sd > 1e-9 * scale
+    keep = (sd > 1e-9 * scale) & (n >= 2)
     if not np.any(keep):
         return math.nan
-    z = (d[:, keep] / sd[keep]).reshape(-1)
-    return float(stats.kurtosis(z, fisher=True, bias=True))
+    z = (d[:, keep] / sd[keep])[sm[:, keep]]
+    z = z - z.mean()
+    m2 = float(np.mean(z**2))
+    return float(np.mean(z**4) / m2**2 - 3.0)  # stats.kurtosis(fisher, bias) without its wrapper

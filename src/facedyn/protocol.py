@@ -1,12 +1,23 @@
-"""The cross-validation protocol of the paper (section 6) on one test part.
+"""The cross-validation protocol of the paper (section 6) on one test part, for sampled motion.
 
 Fit the model on the training frames, synthesize the test frames from their speech alone and
 compare with the tracked points of those frames. :func:`evaluate_split` does this for the
-decoupled model (deterministic part, Gaussian innovations, the full model with ICA
-innovations) and for the baselines of :mod:`facedyn.baselines`, and scores every method with
-the metrics of :mod:`facedyn.metrics`. A metric that is undefined for a method is NaN in
+decoupled model (its deterministic part, Gaussian innovations of the same covariance, and the
+full model with ICA innovations) and for the baselines of :mod:`facedyn.baselines` (fitted on
+exactly the model's training sequences, each also sampled with Gaussian noise of its residual
+covariance), and scores every method with the same rules: the metrics of
+:mod:`facedyn.metrics` and the scores of sampled motion of :mod:`facedyn.scores`.
+
+Only measured samples are scored: a test sample counts where the tracker measured it
+(``Tracks.valid``) inside a tracked segment; filled samples and frames outside the segments are
+left out and counted (``meta["excluded"]``). A metric that is undefined for a method is NaN in
 :attr:`Evaluation.table`, ``null`` in the JSON, and listed with its reason in
-``Evaluation.meta["undefined"]``.
+``meta["undefined"]``.
+
+The test part is scored as a whole (:attr:`Evaluation.table`) and unit by unit
+(:attr:`Evaluation.units`): a unit is what the paired bootstrap of :mod:`facedyn.bootstrap`
+resamples, a test clip for a split into clips, or a block of ``block_seconds`` for the
+paper's half split of one recording.
 
 References
 ----------
@@ -16,6 +27,7 @@ by Speech", ECCV 2004, section 6 (cross-validation, Fig. 3).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -24,16 +36,24 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
+from facedyn import scores
 from facedyn._atomic import atomic_path
 from facedyn._version import __version__
-from facedyn.baselines import _u, fit_baselines, predict_baselines, sippy_n4sid
-from facedyn.errors import InvalidSignalError
+from facedyn.baselines import (
+    ARXBaseline,
+    LaggedRidgeBaseline,
+    MeanShapeBaseline,
+    N4SIDBaseline,
+    NearestNeighbourBaseline,
+    baseline_info,
+    sample_gaussian,
+)
+from facedyn.errors import ConfigError, InvalidSignalError
 from facedyn.metrics import (
-    _index,
     _points,
-    aperture_correlation,
+    aperture_frames,
     audio_envelope,
     av_offset,
     diversity,
@@ -43,12 +63,24 @@ from facedyn.metrics import (
     lmd,
     mouth_points,
     mouth_width,
-    per_point_error,
     rmse_px,
+    series_correlation,
+    step_mask,
     velocity_error,
 )
 
-__all__ = ["COLUMNS", "METHODS", "EvaluateParams", "Evaluation", "evaluate_split"]
+__all__ = [
+    "BASELINES",
+    "COLUMNS",
+    "METHODS",
+    "EvaluateParams",
+    "Evaluation",
+    "TestPart",
+    "TrainingSet",
+    "evaluate_split",
+    "fit_baselines",
+    "half_split_units",
+]
 
 
 @dataclass(frozen=True)
@@ -64,38 +96,83 @@ class EvaluateParams:
         Add SIPPY's joint N4SID baseline when the bench extra is installed.
     filmstrip_frames : int, default 6
         Frames shown in the Fig. 4 filmstrip.
+    samples : int, default 20
+        Motions drawn per test clip by every sampled method (the model's ``full`` and
+        ``gaussian``, and each baseline's ``*_sampled``); the scoring rules need at least 20.
+    block_seconds : float, default 1.0
+        Length of the units of a half split (the paired bootstrap resamples these blocks of
+        the test part; a split into clips resamples the test clips).
+    bootstrap : int, default 2000
+        Paired bootstrap resamples of every comparison with the paper's model.
+    bootstrap_seed : int, default 0
+        Seed of the resampling (fixed: reruns give identical intervals).
+    cv_folds : int, default 5
+        Folds of the baselines' cross-validation (over training clips; over time blocks when
+        the training frames come from fewer clips).
+    variogram_points : int or None, default 24
+        The variogram score uses the pairs of coordinates of this many mouth points (those
+        that move most in training); None: every point (cost grows with its square).
+    landmarks : {"auto", "on", "off"}, default "auto"
+        The landmark detector's inner-lip opening on every test frame as an independent truth
+        of the aperture (``aperture_corr_landmarks``): when installed (``auto``), always
+        (``on``, an error if missing) or never (``off``).
     """
 
     point: int | None = None
     sippy: bool = True
     filmstrip_frames: int = 6
+    samples: int = 20
+    block_seconds: float = 1.0
+    bootstrap: int = 2000
+    bootstrap_seed: int = 0
+    cv_folds: int = 5
+    variogram_points: int | None = 24
+    landmarks: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.landmarks not in ("auto", "on", "off"):
+            raise ConfigError(
+                f"evaluate.landmarks {self.landmarks!r} is invalid: use auto, on or off."
+            )
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
+            raise ConfigError(f"evaluate.samples must be a positive integer, got {self.samples!r}.")
 
 
-#: Rows of :attr:`Evaluation.table`, in order (``n4sid_sippy`` only when SIPPY is importable).
+#: The baselines, in the order of the table (each is followed by its ``*_sampled`` version).
+BASELINES = ("mean_shape", "nearest_neighbour", "lagged_ridge", "arx", "n4sid_sippy")
+#: Rows of :attr:`Evaluation.table`, in order (``n4sid_sippy*`` only when SIPPY runs).
 METHODS = (
     "truth",
-    "mean_shape",
-    "ridge",
-    "nearest_neighbour",
+    *(m for b in BASELINES for m in (b, f"{b}_sampled")),
     "deterministic",
     "gaussian",
     "full",
-    "n4sid_sippy",
 )
 #: Columns of :attr:`Evaluation.table` after ``method``.
 COLUMNS = (
     "samples",
+    "scored_frames",
     "rmse_px",
     "rmse_norm",
     "lmd_px",
     "lve_px2",
     "velocity_error_px",
+    "energy_score",
+    "variogram_score",
+    "coverage_50",
+    "coverage_90",
+    "pit_deviation",
     "aperture_corr",
+    "aperture_corr_landmarks",
+    "lsd_aperture_db",
+    "lsd_velocity_db",
+    "w1_velocity_px",
+    "increment_kurtosis",
+    "kurtosis_gap",
     "av_offset_frames",
     "av_offset_ms",
     "av_peak_corr",
     "diversity_px",
-    "increment_kurtosis",
 )
 
 
@@ -114,6 +191,100 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+# ----------------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class TrainingSet:
+    """The model's training sequences, as the baselines get them.
+
+    Attributes
+    ----------
+    u : list of ndarray of shape (T_k, m)
+        Speech input of each sequence through the model's basis.
+    points : list of ndarray of shape (T_k, l, 2)
+        The model's points on those frames (as the model was fitted on them).
+    groups : list of int
+        The training clip of each sequence (cross-validation holds out whole clips).
+    """
+
+    u: list[NDArray[np.float64]]
+    points: list[NDArray[np.float64]]
+    groups: list[int]
+
+    def __post_init__(self) -> None:
+        if not self.u or len(self.u) != len(self.points) or len(self.groups) != len(self.u):
+            raise InvalidSignalError(
+                "TrainingSet needs one u, one points array and one group per training sequence."
+            )
+        for k, (u, p) in enumerate(zip(self.u, self.points, strict=True)):
+            if np.asarray(u).shape[0] != np.asarray(p).shape[0]:
+                raise InvalidSignalError(
+                    f"training sequence {k}: u has {np.asarray(u).shape[0]} frames but points "
+                    f"has {np.asarray(p).shape[0]}."
+                )
+
+    @property
+    def n_frames(self) -> int:
+        """Training frames over every sequence."""
+        return int(sum(np.asarray(p).shape[0] for p in self.points))
+
+
+@dataclass(frozen=True)
+class TestPart:
+    """The test frames of one clip.
+
+    Attributes
+    ----------
+    points : ndarray of shape (T, l, 2)
+        Tracked points of the model's point set (NaN outside the segments): the truth.
+    mask : ndarray of shape (T, l), bool
+        The samples to score: measured (``Tracks.valid``) inside a tracked segment.
+    audio : facedyn.media.Audio
+        Speech of the test frames (starting at the first test frame).
+    units : list of (int, int)
+        ``[start, stop)`` frame ranges scored as separate bootstrap units.
+    landmark_opening : ndarray of shape (T,) or None
+        Inner-lip opening of the landmark detector per frame, px (NaN where no face was
+        found): an independent truth of the aperture.
+    lips : (ndarray of int, ndarray of int) or None
+        Upper- and lower-lip points (:func:`facedyn.metrics.lip_points`), which define the
+        aperture; None: the spread of the mouth points that move most.
+    """
+
+    points: NDArray[np.float64]
+    mask: NDArray[np.bool_]
+    audio: Any
+    units: list[tuple[int, int]]
+    landmark_opening: NDArray[np.float64] | None = None
+    lips: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points)
+        if p.ndim != 3 or p.shape[2] != 2 or np.asarray(self.mask).shape != p.shape[:2]:
+            raise InvalidSignalError(
+                f"TestPart: points must be (T, l, 2) and mask (T, l), got {p.shape} and "
+                f"{np.asarray(self.mask).shape}."
+            )
+        if self.landmark_opening is not None and np.shape(self.landmark_opening) != (p.shape[0],):
+            raise InvalidSignalError(
+                f"TestPart: landmark_opening must have shape ({p.shape[0]},), got "
+                f"{np.shape(self.landmark_opening)}."
+            )
+        for a, b in self.units:
+            if not 0 <= a < b <= p.shape[0]:
+                raise InvalidSignalError(f"TestPart: unit [{a}, {b}) is outside 0..{p.shape[0]}.")
+
+
+def half_split_units(n_frames: int, fps: float, block_seconds: float) -> list[tuple[int, int]]:
+    """Consecutive blocks of ``block_seconds`` over ``n_frames`` frames (the last one takes the
+    remainder when it is at least half a block, else it joins the one before)."""
+    n = max(2, round(float(block_seconds) * float(fps)))
+    edges = [*range(0, int(n_frames), n), int(n_frames)]
+    if len(edges) > 2 and edges[-1] - edges[-2] < n / 2:
+        del edges[-2]
+    return [(edges[i], edges[i + 1]) for i in range(len(edges) - 1)]
+
+
+# ------------------------------------------------------------------------------- results
 @dataclass(frozen=True)
 class Evaluation:
     """Scores of every method on the test part of a split.
@@ -122,30 +293,48 @@ class Evaluation:
     ----------
     table : pandas.DataFrame
         One row per method (``truth`` first: the truth scored against itself, which holds the
-        truth's own AV offset and increment kurtosis), columns ``method`` and :data:`COLUMNS`.
-        Sampled methods report the mean of each metric over their samples.
+        truth's own AV offset and increment kurtosis), columns ``method`` and :data:`COLUMNS`,
+        over the whole test part. Sampled methods report the mean of each per-sample metric
+        over their samples; the scoring rules use every sample at once.
+    units : pandas.DataFrame
+        The same columns per bootstrap unit: ``unit``, ``start``, ``stop``, ``method``, ...
     per_point_error : dict of str to ndarray of shape (T, l)
-        Euclidean error per frame and point, px (mean over samples), per method.
+        Euclidean error per frame and point, px (mean over samples; NaN where unscored).
     synth : dict of str to ndarray of shape (T, l, 2)
         Synthesis of each method (the first sample for sampled methods).
+    pit : dict of str to ndarray of shape (PIT_BINS,)
+        PIT histogram counts of the sampled methods over the whole test part.
+    spectra : dict
+        ``freqs`` (Hz) and, per method, the PSD of the lip aperture (``aperture``) and of the
+        point velocities (``velocity``) over the whole test part (for the figures).
     meta : dict
-        ``mouth_idx``, ``mouth_width_px``, ``fps``, ``n_train``, ``n_test``, ``seed``,
-        ``n_samples``, ``skipped`` (method -> why), ``undefined`` (metrics that are NaN and
-        why), ``baselines`` (ridge alpha, SIPPY order ...), ``facedyn_version``.
+        ``mouth_idx``, ``mouth_width_px``, ``fps``, ``n_train``, ``n_test``, ``excluded``
+        (filled samples and frames outside the segments that were not scored), ``seed``,
+        ``samples``, ``skipped`` (method -> why), ``undefined`` (NaN metrics and why),
+        ``baselines`` (what each chose), ``facedyn_version``.
     """
 
     table: pd.DataFrame
+    units: pd.DataFrame
     per_point_error: dict[str, NDArray[np.float64]]
     synth: dict[str, NDArray[np.float64]]
+    pit: dict[str, NDArray[np.int64]] = field(default_factory=dict)
+    spectra: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
 
-    def save(self, tsv_path: str | os.PathLike[str], json_path: str | os.PathLike[str]) -> None:
-        """Write the table (TSV, ``%.6f`` floats, ``nan`` for undefined) and JSON (table + meta).
-
-        Both are written atomically; the same evaluation gives byte-identical files.
-        """
+    def save(
+        self,
+        tsv_path: str | os.PathLike[str],
+        json_path: str | os.PathLike[str],
+        units_path: str | os.PathLike[str] | None = None,
+    ) -> None:
+        """Write the table (TSV, ``%.6f``, ``nan`` for undefined), the JSON (table + meta) and
+        the per-unit table (TSV), atomically; the same evaluation gives byte-identical files."""
         with atomic_path(tsv_path) as tmp:
             self.table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
+        if units_path is not None:
+            with atomic_path(units_path) as tmp:
+                self.units.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
         doc = {
             "table": _jsonable(self.table.to_dict(orient="records")),
             "meta": _jsonable(self.meta),
@@ -155,59 +344,233 @@ class Evaluation:
             tmp.write_text(text, encoding="utf-8")
 
 
-def _scores(
+# ------------------------------------------------------------------------------- scoring
+@dataclass(frozen=True)
+class _Context:
+    mouth_idx: NDArray[np.intp]
+    vs_idx: NDArray[np.intp] | None
+    width: float
+    env: NDArray[np.float64]
+    fps: float
+    seed: int
+    lips: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+
+    @property
+    def aperture_idx(self) -> NDArray[np.intp]:
+        """The points the aperture is made of."""
+        return self.mouth_idx if self.lips is None else np.concatenate(self.lips)
+
+    def aperture(self, points: NDArray) -> NDArray[np.float64]:
+        if self.lips is None:
+            return lip_aperture(points, self.mouth_idx)
+        return lip_aperture(points, upper_idx=self.lips[0], lower_idx=self.lips[1])
+
+
+def _aperture_spectrum(
+    ap: NDArray, valid: NDArray, fps: float, nperseg: int
+) -> tuple[NDArray, NDArray]:
+    f, p, _ = scores.spectrum(ap, valid, fps, nperseg)
+    return f, p
+
+
+def _velocity_spectrum(pts: NDArray, mask: NDArray, fps: float, nperseg: int):
+    """PSD of the point velocities (S, T, l, 2) -> (freqs, psd) over increments measured at
+    both ends (per point runs)."""
+    S, T = pts.shape[:2]
+    if T < 2:
+        return np.zeros(1), np.full(1, np.nan)
+    v = np.diff(pts, axis=1).reshape(S, T - 1, -1)
+    valid = np.repeat(step_mask(mask), 2, axis=1)
+    f, p, _ = scores.spectrum(v, valid, fps, nperseg)
+    return f, p
+
+
+def _score_unit(
     truth: NDArray,
-    samples: NDArray,
-    mouth_idx: NDArray,
-    width: float,
-    env: NDArray,
-    fps: float,
-    max_lag: int,
-) -> tuple[dict[str, float], list[str]]:
-    """Metrics of one method (samples (S, T, l, 2)), mean over samples; and notes on NaNs."""
-    notes: list[str] = []
-    per: dict[str, list[float]] = {c: [] for c in COLUMNS if c not in {"samples", "diversity_px"}}
-    for s in samples:
-        per["rmse_px"].append(rmse_px(truth, s))
-        per["rmse_norm"].append(per["rmse_px"][-1] / width)
-        per["lmd_px"].append(lmd(truth, s, mouth_idx))
-        per["lve_px2"].append(lip_vertex_error(truth, s, mouth_idx))
-        per["velocity_error_px"].append(velocity_error(truth, s))
-        per["aperture_corr"].append(aperture_correlation(truth, s, mouth_idx))
+    mask: NDArray,
+    samples: dict[str, NDArray],
+    lm_open: NDArray | None,
+    ctx: _Context,
+    *,
+    keep_details: bool = False,
+) -> tuple[list[dict[str, float]], dict[str, list[str]], dict[str, Any]]:
+    """Every column of every method on one stretch of test frames."""
+    T = truth.shape[0]
+    nperseg = scores.welch_length(ctx.fps, T)
+    filled = np.where(mask[:, :, None], np.nan_to_num(truth), 0.0)
+    ap_ok = aperture_frames(mask, ctx.aperture_idx)
+    ap_truth = np.where(ap_ok, ctx.aperture(filled), np.nan)
+    f_ap, psd_ap_truth = _aperture_spectrum(np.nan_to_num(ap_truth), ap_ok, ctx.fps, nperseg)
+    f_v, psd_v_truth = _velocity_spectrum(filled[None], mask, ctx.fps, nperseg)
+    k_truth = increment_kurtosis(filled, mask) if T >= 3 else math.nan
+    max_lag = max(1, min(round(0.2 * ctx.fps), T // 4))
+    rows, undefined = [], {}
+    details: dict[str, Any] = {"freqs": f_ap, "aperture": {}, "velocity": {}, "pit": {}}
+    scored_frames = int(mask.any(axis=1).sum())
+    for name, smp in samples.items():
+        notes: list[str] = []
+        S = smp.shape[0]
+        per: dict[str, list[float]] = {
+            k: []
+            for k in (
+                "rmse_px",
+                "lmd_px",
+                "lve_px2",
+                "velocity_error_px",
+                "aperture_corr",
+                "aperture_corr_landmarks",
+                "increment_kurtosis",
+                "av_offset_frames",
+                "av_offset_ms",
+                "av_peak_corr",
+            )
+        }
+        aps = []
+        for s in smp:
+            per["rmse_px"].append(rmse_px(filled, s, mask))
+            per["lmd_px"].append(lmd(filled, s, ctx.mouth_idx, mask))
+            per["lve_px2"].append(lip_vertex_error(filled, s, ctx.mouth_idx, mask))
+            per["velocity_error_px"].append(
+                velocity_error(filled, s, mask) if T >= 2 and step_mask(mask).any() else math.nan
+            )
+            ap = ctx.aperture(s)
+            aps.append(ap)
+            per["aperture_corr"].append(series_correlation(ap_truth, ap))
+            per["aperture_corr_landmarks"].append(
+                series_correlation(lm_open, ap) if lm_open is not None else math.nan
+            )
+            per["increment_kurtosis"].append(increment_kurtosis(s, mask) if T >= 3 else math.nan)
+            series = ap_truth if name == "truth" else ap
+            try:
+                if not np.all(np.isfinite(series)):
+                    raise InvalidSignalError("aperture undefined on some frames")
+                off = av_offset(series, ctx.env, ctx.fps, max_lag)
+                vals = (float(off.lag_frames), off.lag_ms, off.peak_correlation)
+            except InvalidSignalError:
+                vals = (math.nan, math.nan, math.nan)
+            for c, v in zip(
+                ("av_offset_frames", "av_offset_ms", "av_peak_corr"), vals, strict=True
+            ):
+                per[c].append(v)
+        out: dict[str, float] = {"samples": int(S), "scored_frames": scored_frames}
+        for c, v in per.items():
+            arr = np.asarray(v, dtype=np.float64)
+            out[c] = math.nan if np.any(np.isnan(arr)) else float(arr.mean())
+        out["rmse_norm"] = out["rmse_px"] / ctx.width
+        es = scores.energy_score(filled, smp, mask)
+        out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
+        vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
+        out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
+        out["coverage_50"] = scores.interval_coverage(filled, smp, 0.5, mask)
+        out["coverage_90"] = scores.interval_coverage(filled, smp, 0.9, mask)
+        if S > 1:
+            counts = scores.pit_histogram(scores.pit_values(filled, smp, mask, seed=ctx.seed))
+            out["pit_deviation"] = scores.pit_deviation(counts)
+            details["pit"][name] = counts
+        else:
+            out["pit_deviation"] = math.nan
+        _, psd_ap = _aperture_spectrum(np.stack(aps)[:, :, None], ap_ok, ctx.fps, nperseg)
+        _, psd_v = _velocity_spectrum(smp, mask, ctx.fps, nperseg)
+        out["lsd_aperture_db"] = scores.log_spectral_distance(psd_ap_truth, psd_ap)
+        out["lsd_velocity_db"] = scores.log_spectral_distance(psd_v_truth, psd_v)
+        out["w1_velocity_px"] = scores.velocity_wasserstein(filled, smp, mask)
+        out["kurtosis_gap"] = abs(out["increment_kurtosis"] - k_truth)
+        out["diversity_px"] = diversity(smp)
+        if keep_details:
+            details["aperture"][name] = psd_ap
+            details["velocity"][name] = psd_v
+            details["freqs_velocity"] = f_v
+        notes += [f"{c}: {_why(c)}" for c in COLUMNS if math.isnan(out[c])]
+        rows.append({"method": name, **out})
+        if notes:
+            undefined[name] = notes
+    return rows, undefined, details
+
+
+_WHY = {
+    "pit_deviation": "a point forecast (one sample) has no PIT histogram",
+    "aperture_corr": "the lip aperture is constant, or fewer than 3 frames have every mouth "
+    "point measured",
+    "aperture_corr_landmarks": "no landmark truth (detector not installed or off, no face "
+    "found), or a constant synthesized aperture",
+    "lsd_aperture_db": "an aperture spectrum is zero or undefined (a constant aperture, or no "
+    "run of measured frames as long as a Welch segment)",
+    "lsd_velocity_db": "a velocity spectrum is zero or undefined (no motion, or no run of "
+    "measured increments as long as a Welch segment)",
+    "increment_kurtosis": "the points never move (or too few frames)",
+    "kurtosis_gap": "the points never move (or too few frames)",
+    "av_offset_frames": "the aperture is constant, or undefined on some frames (mouth points "
+    "not measured there)",
+}
+
+
+def _why(column: str) -> str:
+    key = "av_offset_frames" if column.startswith("av_") else column
+    return _WHY.get(key, "undefined on these frames")
+
+
+# --------------------------------------------------------------------------- the protocol
+def fit_baselines(
+    model: Any, train: TrainingSet, params: EvaluateParams = EvaluateParams()
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Fit every baseline of :data:`BASELINES` on the model's training sequences.
+
+    Parameters
+    ----------
+    model : facedyn.synthesis.FaceModel
+        Its shape basis gives the outputs ``y`` (eq. 2); its orders give SIPPY's order
+        (``n_det + n_stoch``) and horizon.
+    train : TrainingSet
+    params : EvaluateParams
+        ``cv_folds`` and ``sippy``.
+
+    Returns
+    -------
+    fitted : dict of str to estimator
+    skipped : dict of str to str
+        Baselines that could not be fitted, and why (SIPPY not installed or failing).
+    """
+    ys = [
+        model.shape.transform(_points(p, f"training points[{k}]"))
+        for k, p in enumerate(train.points)
+    ]
+    us, groups, k = train.u, train.groups, params.cv_folds
+    fitted: dict[str, Any] = {
+        "mean_shape": MeanShapeBaseline(k).fit(us, ys, groups),
+        "nearest_neighbour": NearestNeighbourBaseline(k).fit(us, ys, groups),
+        "lagged_ridge": LaggedRidgeBaseline(n_folds=k).fit(us, ys, groups),
+        "arx": ARXBaseline(n_folds=k).fit(us, ys, groups),
+    }
+    skipped: dict[str, str] = {}
+    if not params.sippy:
+        skipped["n4sid_sippy"] = "evaluate.sippy is false"
+    else:
         try:
-            off = av_offset(lip_aperture(s, mouth_idx), env, fps, max_lag)
-            vals = (float(off.lag_frames), off.lag_ms, off.peak_correlation)
-        except InvalidSignalError:
-            vals = (math.nan, math.nan, math.nan)
-        for c, v in zip(("av_offset_frames", "av_offset_ms", "av_peak_corr"), vals, strict=True):
-            per[c].append(v)
-        per["increment_kurtosis"].append(increment_kurtosis(s))
-    out: dict[str, float] = {"samples": int(samples.shape[0])}
-    for c, v in per.items():
-        arr = np.asarray(v)
-        out[c] = math.nan if np.any(np.isnan(arr)) else float(arr.mean())
-    if math.isnan(out["aperture_corr"]):
-        notes.append("aperture_corr: the synthesized lip aperture is constant")
-    if math.isnan(out["av_offset_frames"]):
-        notes.append("av_offset_*: the synthesized lip aperture (or the audio) is constant")
-    if math.isnan(out["increment_kurtosis"]):
-        notes.append("increment_kurtosis: the synthesized points never move")
-    out["diversity_px"] = diversity(samples)
-    return out, notes
+            import sippy_unipi  # noqa: F401
+        except ImportError as exc:
+            skipped["n4sid_sippy"] = (
+                f"sippy_unipi is not importable ({exc}); make bench-install adds it"
+            )
+        else:
+            sysd = model.system
+            order = max(1, int(sysd.n_det_) + int(sysd.n_stoch_))
+            horizon = int(getattr(sysd, "horizon_", None) or sysd.horizon or 10)
+            try:
+                fitted["n4sid_sippy"] = N4SIDBaseline(order, horizon).fit(us, ys, groups)
+            except InvalidSignalError as exc:
+                skipped["n4sid_sippy"] = str(exc)
+    return fitted, skipped
 
 
 def evaluate_split(
     model: Any,
-    train_points: ArrayLike,
-    train_u: ArrayLike,
-    test_points: ArrayLike,
-    test_audio: Any,
-    n_samples: int = 5,
+    train: TrainingSet,
+    test: TestPart,
+    params: EvaluateParams = EvaluateParams(),
     seed: int = 0,
-    include_sippy: bool = True,
     n_mouth: int = 8,
-    max_lag_frames: int | None = None,
-    truth_idx: ArrayLike | None = None,
+    include_baselines: bool = True,
+    baselines: tuple[dict[str, Any], dict[str, str]] | None = None,
 ) -> Evaluation:
     """Score the decoupled model and the baselines on the test part of a split.
 
@@ -215,30 +578,23 @@ def evaluate_split(
     ----------
     model : facedyn.synthesis.FaceModel
         Fitted on the training frames only.
-    train_points : array_like of shape (Ttr, l, 2)
-        Tracked points of the training frames (the model's point set), px.
-    train_u : array_like of shape (Ttr, k)
-        Speech input of the training frames through the model's basis (the ``u`` it was fitted
-        on).
-    test_points : array_like of shape (Tte, l, 2)
-        Tracked points of the test frames: the truth.
-    test_audio : facedyn.media.Audio
-        Speech of the test frames (starting at the first test frame).
-    n_samples : int, default 5
-        Samples of the sampled methods (``gaussian``, ``full``).
+    train : TrainingSet
+        The model's training sequences (``model.metadata["train_sequences"]``): the baselines
+        are fitted on exactly these frames.
+    test : TestPart
+        Truth, scored samples, speech and bootstrap units of the test frames.
+    params : EvaluateParams
+        Samples per sampled method, cross-validation folds, SIPPY, variogram points.
     seed : int, default 0
-        Seed of the sampled methods (:class:`facedyn.synthesis.Synthesizer`).
-    include_sippy : bool, default True
-        Add the joint N4SID baseline when ``sippy_unipi`` is importable (else recorded in
-        ``meta["skipped"]``).
+        Seed of the sampled methods (the model's :class:`~facedyn.synthesis.Synthesizer` and
+        the baselines' Gaussian noise) and of the PIT's randomisation.
     n_mouth : int, default 8
-        Mouth points (:func:`mouth_points` with the training motion).
-    max_lag_frames : int, optional
-        Lag range of :func:`av_offset` (default: 200 ms worth of frames, at most ``Tte // 4``).
-    truth_idx : array_like of int, optional
-        Indices (into the model's points) of the columns of ``test_points``, when the test clip
-        lost some of the model's points in tracking; every method is then scored on those
-        points only. Default: all points.
+        Mouth points (:func:`~facedyn.metrics.mouth_points` with the training motion).
+    include_baselines : bool, default True
+        False scores the model's three modes only (the sweep).
+    baselines : (fitted, skipped), optional
+        Baselines fitted by :func:`fit_baselines` on the same training set (a dataset fits
+        them once for all its test clips); default: fitted here.
 
     Returns
     -------
@@ -247,90 +603,150 @@ def evaluate_split(
     Raises
     ------
     InvalidSignalError
-        Shapes that do not match the model or each other.
+        Shapes that do not match the model, or a test part with no measured sample.
 
     Notes
     -----
-    Methods: ``mean_shape``, ``ridge`` and ``nearest_neighbour`` (:func:`fit_baselines`),
-    ``deterministic`` / ``gaussian`` / ``full`` (the synthesis modes of eq. 3 with
-    innovations 0, Gaussian, or ``D v`` with ICA densities, eq. 10), and ``n4sid_sippy`` (one
-    joint state-space model of order ``n_det + n_stoch`` by SIPPY's N4SID on the training
-    ``(u, y)``, ``y`` the shape coordinates of eq. 2, simulated from the test ``u`` with zero
-    initial state). Test ``u`` is ``Synthesizer.speech_input(test_audio, n_frames=Tte)``.
+    Methods (:data:`METHODS`): the baselines (:data:`BASELINES`, each fitted on ``y``, the
+    model's shape coordinates of eq. 2 of the training frames, and mapped back to points
+    through the model's shape basis like the model's own output), each also as
+    ``<name>_sampled`` (prediction + IID Gaussian noise of its out-of-fold residual
+    covariance); ``deterministic`` / ``gaussian`` / ``full``, the synthesis modes of eq. 3
+    with innovations 0, Gaussian of the innovation covariance, or ``D v`` with the ICA
+    densities (eq. 10). Test ``u`` is ``Synthesizer.speech_input(test.audio, n_frames=T)``.
     """
     from facedyn.synthesis import Synthesizer
 
-    trp, tep = _points(train_points, "train_points"), _points(test_points, "test_points")
-    tru = _u(train_u, "train_u")
-    if tru.shape[0] != trp.shape[0]:
+    tep = np.asarray(test.points, dtype=np.float64)
+    mask = np.asarray(test.mask, bool) & np.isfinite(tep).all(axis=2)
+    if tep.shape[1] != model.n_points:
         raise InvalidSignalError(
-            f"train_u has {tru.shape[0]} frames but train_points has {trp.shape[0]}."
+            f"the model has {model.n_points} points but the test points have {tep.shape[1]}; "
+            "select the model's point_ids from the tracks."
         )
-    idx = np.arange(model.n_points) if truth_idx is None else _index(truth_idx, model.n_points)
-    if trp.shape[1] != model.n_points or tep.shape[1] != idx.size:
+    trp = [_points(p, f"training points[{k}]") for k, p in enumerate(train.points)]
+    if any(p.shape[1] != model.n_points for p in trp):
         raise InvalidSignalError(
-            f"the model has {model.n_points} points but train_points has {trp.shape[1]} and "
-            f"test_points {tep.shape[1]} (expected {idx.size}); select the model's point_ids "
-            "from the tracks."
+            f"the model has {model.n_points} points but the training points have "
+            f"{sorted({p.shape[1] for p in trp})}."
         )
-    if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 1:
-        raise InvalidSignalError(f"n_samples must be a positive integer, got {n_samples!r}.")
+    if not mask.any():
+        raise InvalidSignalError(
+            "no test sample is measured (every sample is filled or outside the tracked "
+            "segments); there is nothing to score on this clip."
+        )
+    S = int(params.samples)
     fps = float(model.fps)
-    n_test = tep.shape[0]
-    if max_lag_frames is None:
-        max_lag_frames = max(1, min(round(0.2 * fps), n_test // 4))
-    trs = trp[:, idx]
-    mouth_idx = mouth_points(trs.mean(axis=0), min(n_mouth, idx.size), train_points=trs)
-    width = mouth_width(trs.mean(axis=0), mouth_idx)
-    env = audio_envelope(test_audio, fps, n_test, model.audio_params.window_ms)
+    T = tep.shape[0]
+    allp = np.concatenate(trp)
+    mouth_idx = mouth_points(allp.mean(axis=0), min(n_mouth, model.n_points), train_points=allp)
+    vs_idx = None
+    if params.variogram_points is not None and params.variogram_points < model.n_points:
+        vs_idx = mouth_points(allp.mean(axis=0), int(params.variogram_points), train_points=allp)
+    width = mouth_width(allp.mean(axis=0), mouth_idx)
+    env = audio_envelope(test.audio, fps, T, model.audio_params.window_ms)
+    lips = None
+    if test.lips is not None:
+        lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
+    ctx = _Context(mouth_idx, vs_idx, width, env, fps, int(seed), lips)
 
-    test_u = Synthesizer(model, mode="deterministic").speech_input(test_audio, n_frames=n_test)
-    samples: dict[str, NDArray[np.float64]] = {"truth": tep[None]}
-    baselines = fit_baselines(tru, trp)
-    for name, pred in predict_baselines(baselines, test_u).items():
-        samples[name] = pred[None]
-    for mode, ns in (("deterministic", 1), ("gaussian", n_samples), ("full", n_samples)):
-        tra = Synthesizer(model, mode=mode, seed=seed).synthesize(test_audio, ns, n_frames=n_test)
-        samples[mode] = np.asarray(tra.points, dtype=np.float64)
-    skipped: dict[str, str] = {}
-    info: dict[str, Any] = {"ridge_alpha": baselines["ridge"].alpha_}
-    if include_sippy:
-        pred, sinfo = sippy_n4sid(model, tru, trp, test_u)
-        if pred is None:
-            skipped["n4sid_sippy"] = sinfo["skipped"]
-        else:
-            samples["n4sid_sippy"] = pred[None]
-            info["n4sid_sippy"] = sinfo
+    shape = model.shape
+    test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
+    if include_baselines:
+        fitted, skipped = baselines or fit_baselines(model, train, params)
+        skipped = dict(skipped)
     else:
-        skipped["n4sid_sippy"] = "include_sippy=False"
+        fitted, skipped = {}, {"baselines": "include_baselines=False"}
+    truth_filled = np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)
+    samples: dict[str, NDArray[np.float64]] = {"truth": truth_filled[None]}
+    for k, name in enumerate(BASELINES):
+        if name not in fitted:
+            continue
+        b = fitted[name]
+        pred = b.predict(test_u)
+        if not np.all(np.isfinite(pred)):
+            skipped[name] = "its simulation of the test input diverged"
+            skipped[f"{name}_sampled"] = skipped[name]
+            continue
+        samples[name] = shape.inverse_transform(pred)[None]
+        rng = np.random.default_rng([int(seed), k])
+        ys_s = sample_gaussian(pred, b.residual_cov_, S, rng)
+        samples[f"{name}_sampled"] = np.stack([shape.inverse_transform(y) for y in ys_s])
+    for name in BASELINES if include_baselines else ():
+        if name in skipped and f"{name}_sampled" not in skipped:
+            skipped[f"{name}_sampled"] = skipped[name]
+    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
+        tra = Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T)
+        samples[mode] = np.asarray(tra.points, dtype=np.float64)
+    samples = {m: samples[m] for m in METHODS if m in samples}
 
-    if truth_idx is not None:
-        samples = {k: (v if k == "truth" else v[:, :, idx]) for k, v in samples.items()}
-    rows, ppe, synth, undefined = [], {}, {}, {}
-    for name, smp in samples.items():
-        sc, notes = _scores(tep, smp, mouth_idx, width, env, fps, max_lag_frames)
-        rows.append({"method": name, **sc})
-        if notes:
-            undefined[name] = notes
-        ppe[name] = np.mean([per_point_error(tep, s) for s in smp], axis=0)
-        synth[name] = smp[0].copy()
+    lm = None if test.landmark_opening is None else np.asarray(test.landmark_opening, float)
+    rows, undefined, details = _score_unit(tep, mask, samples, lm, ctx, keep_details=True)
     table = pd.DataFrame(rows, columns=["method", *COLUMNS])
-    table["samples"] = table["samples"].astype(np.int64)
+    unit_rows = []
+    for u, (a, b) in enumerate(test.units):
+        m = mask[a:b]
+        if not m.any():
+            continue
+        sub = {k: v[:, a:b] for k, v in samples.items()}
+        uctx = dataclasses.replace(ctx, env=env[a:b])
+        r, _, _ = _score_unit(tep[a:b], m, sub, None if lm is None else lm[a:b], uctx)
+        unit_rows += [{"unit": u, "start": a, "stop": b, **row} for row in r]
+    units = pd.DataFrame(unit_rows, columns=["unit", "start", "stop", "method", *COLUMNS])
+    for frame in (table, units):
+        for c in ("samples", "scored_frames"):
+            frame[c] = frame[c].astype(np.int64)
+
+    ppe, synth = {}, {}
+    for name, smp in samples.items():
+        err = np.linalg.norm(smp - truth_filled[None], axis=3).mean(axis=0)
+        ppe[name] = np.where(mask, err, np.nan)
+        synth[name] = np.where(mask[:, :, None], tep, np.nan) if name == "truth" else smp[0].copy()
+    in_segment = np.isfinite(tep).all(axis=2).any(axis=1)
     meta = {
         "mouth_idx": [int(i) for i in mouth_idx],
+        "lip_points": None
+        if lips is None
+        else {"upper": [int(i) for i in lips[0]], "lower": [int(i) for i in lips[1]]},
+        "variogram_points": None if vs_idx is None else [int(i) for i in vs_idx],
         "mouth_width_px": width,
         "fps": fps,
-        "n_train": int(trp.shape[0]),
-        "scored_points": [int(i) for i in idx],
-        "n_test": int(n_test),
-        "n_samples": int(n_samples),
+        "n_train": train.n_frames,
+        "n_train_sequences": len(train.points),
+        "n_test": int(T),
+        "scored_samples": int(mask.sum()),
+        "excluded": {
+            "frames_outside_segments": int((~in_segment).sum()),
+            "filled_samples": int((in_segment[:, None] & ~mask).sum()),
+            "samples_in_segments": int(in_segment.sum() * mask.shape[1]),
+        },
+        "units": [[int(a), int(b)] for a, b in test.units],
+        "samples": S,
         "seed": int(seed),
-        "seeds": {"gaussian": int(seed), "full": int(seed)},
-        "max_lag_frames": int(max_lag_frames),
+        "seeds": {
+            "gaussian": int(seed),
+            "full": int(seed),
+            **{f"{b}_sampled": [int(seed), k] for k, b in enumerate(BASELINES)},
+        },
         "orders": {"n_det": int(model.system.n_det_), "n_stoch": int(model.system.n_stoch_)},
         "skipped": skipped,
         "undefined": undefined,
-        "baselines": info,
+        "baselines": {k: baseline_info(k, b) for k, b in fitted.items()},
+        "landmark_truth_frames": 0 if lm is None else int(np.isfinite(lm).sum()),
         "facedyn_version": __version__,
     }
-    return Evaluation(table=table, per_point_error=ppe, synth=synth, meta=meta)
+    spectra = {
+        "freqs": details["freqs"],
+        "freqs_velocity": details.get("freqs_velocity", details["freqs"]),
+        "aperture": details["aperture"],
+        "velocity": details["velocity"],
+    }
+    return Evaluation(
+        table=table,
+        units=units,
+        per_point_error=ppe,
+        synth=synth,
+        pit=details["pit"],
+        spectra=spectra,
+        meta=meta,
+    )
