@@ -198,24 +198,26 @@ class TrainingSet:
 
     Attributes
     ----------
-    u : list of ndarray of shape (T_k, m)
-        Speech input of each sequence through the model's basis.
+    u : list of ndarray of shape (T_k, m), or None
+        Speech input of each sequence through the model's basis (None when the baselines
+        are fitted already: scoring needs only the training points).
     points : list of ndarray of shape (T_k, l, 2)
         The model's points on those frames (as the model was fitted on them).
     groups : list of int
         The training clip of each sequence (cross-validation holds out whole clips).
     """
 
-    u: list[NDArray[np.float64]]
+    u: list[NDArray[np.float64]] | None
     points: list[NDArray[np.float64]]
     groups: list[int]
 
     def __post_init__(self) -> None:
-        if not self.u or len(self.u) != len(self.points) or len(self.groups) != len(self.u):
+        n = len(self.points)
+        if not n or len(self.groups) != n or (self.u is not None and len(self.u) != n):
             raise InvalidSignalError(
-                "TrainingSet needs one u, one points array and one group per training sequence."
+                "TrainingSet needs one points array, one group (and one u) per training sequence."
             )
-        for k, (u, p) in enumerate(zip(self.u, self.points, strict=True)):
+        for k, (u, p) in enumerate(zip(self.u or [], self.points, strict=False)):
             if np.asarray(u).shape[0] != np.asarray(p).shape[0]:
                 raise InvalidSignalError(
                     f"training sequence {k}: u has {np.asarray(u).shape[0]} frames but points "
@@ -530,6 +532,10 @@ def fit_baselines(
     skipped : dict of str to str
         Baselines that could not be fitted, and why (SIPPY not installed or failing).
     """
+    if train.u is None:
+        raise InvalidSignalError(
+            "fit_baselines needs the training sequences' speech input (TrainingSet.u)."
+        )
     ys = [
         model.shape.transform(_points(p, f"training points[{k}]"))
         for k, p in enumerate(train.points)

@@ -365,19 +365,6 @@ def synthesize_audio(
 
 
 # ------------------------------------------------------------------------------ evaluation
-def _model_points(tracks, model) -> np.ndarray:
-    """The tracked points of the model's point set (by point id), (T, l, 2)."""
-    from facedyn.errors import TrackingError
-
-    pts, idx = _present_model_points(tracks, model)
-    if idx.size < model.n_points:
-        raise TrackingError(
-            f"{model.n_points - idx.size} of the model's {model.n_points} points are not in "
-            "these tracks (lost in this clip); track it with `facedyn track --reference MODEL`."
-        )
-    return pts
-
-
 def _present_model_points(tracks, model) -> tuple[np.ndarray, np.ndarray]:
     """The model's points that these tracks kept: points (T, l', 2) and their model indices."""
     from facedyn.errors import TrackingError
@@ -393,19 +380,6 @@ def _present_model_points(tracks, model) -> tuple[np.ndarray, np.ndarray]:
     return tracks.points[:, cols].astype(np.float64), idx
 
 
-def _training_data(clips: list, model) -> tuple[np.ndarray, np.ndarray]:
-    """Points (T, l, 2) and u (T, k) of the training frames of ``clips``, concatenated."""
-    from facedyn.synthesis import Synthesizer
-
-    synth = Synthesizer(model, mode="deterministic")
-    pts, us = [], []
-    for c in clips:
-        n = c.tracks.points.shape[0]
-        pts.append(_model_points(c.tracks, model)[slice(*c.frames)])
-        us.append(synth.speech_input(c.audio, n_frames=n)[slice(*c.frames)])
-    return np.concatenate(pts), np.concatenate(us)
-
-
 def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str, Any]):
     """Tracks, test frame range and the speech under it of one test clip."""
     from facedyn.media import read_audio
@@ -417,22 +391,63 @@ def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str
     return tr, (a, b), split_audio(read_audio(sound), model.fps, a, b)
 
 
-def _evaluate_part(model, train_pts, train_u, tracks_path, sound, split, **kwargs):
-    """:func:`facedyn.protocol.evaluate_split` on the test part of one clip."""
-    from facedyn.protocol import evaluate_split
+def _as_evaluate_params(params: Mapping[str, Any] | None):
+    from facedyn.protocol import EvaluateParams
 
-    tr, (a, b), audio = _test_part(model, tracks_path, sound, split)
-    test_pts, idx = _present_model_points(tr, model)
-    ev = evaluate_split(
-        model,
-        train_pts,
-        train_u,
-        test_pts[a:b],
-        audio,
-        truth_idx=None if idx.size == model.n_points else idx,
-        **kwargs,
+    fields = {f.name for f in dataclasses.fields(EvaluateParams)}
+    return EvaluateParams(**{k: v for k, v in dict(params or {}).items() if k in fields})
+
+
+def fit_baselines_dataset(
+    model_path: PathLike,
+    train_tracks: list[PathLike],
+    train_sounds: list[PathLike],
+    out: PathLike,
+    *,
+    split: Mapping[str, Any],
+    params: Mapping[str, Any] | None = None,
+    summary: PathLike | None = None,
+):
+    """Fit every baseline once on the model's training sequences; save them (one file).
+
+    ``summary`` (JSON) gets what each baseline chose (window, penalty, orders, SIPPY's order
+    and horizon) and the ones skipped, with why.
+    """
+    from facedyn._evaluation_io import training_set
+    from facedyn.baselines import baseline_info
+    from facedyn.model import FacedynModel, save_model
+    from facedyn.protocol import fit_baselines
+    from facedyn.synthesis import load_face_model
+
+    model = load_face_model(model_path)
+    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
+    fitted, skipped = fit_baselines(model, training_set(clips, model), _as_evaluate_params(params))
+    info = {k: baseline_info(k, b) for k, b in fitted.items()}
+    save_model(
+        out,
+        FacedynModel(
+            components=fitted,
+            metadata={"kind": "facedyn.Baselines", "skipped": skipped, "info": info},
+        ),
     )
-    return ev, (a, b)
+    if summary is not None:
+        write_json(summary, {"baselines": info, "skipped": skipped})
+    return fitted, skipped
+
+
+def load_baselines(path: PathLike) -> tuple[dict[str, Any], dict[str, str]]:
+    """The baselines written by :func:`fit_baselines_dataset`: (fitted, skipped)."""
+    import facedyn.baselines  # noqa: F401 (registers the classes a file may rebuild)
+    from facedyn.errors import CorruptModelError
+    from facedyn.model import load_model
+
+    m = load_model(path)
+    if m.metadata.get("kind") != "facedyn.Baselines":
+        raise CorruptModelError(
+            f"{path} is a facedyn model file but not fitted baselines; write it with the "
+            "workflow's rule baselines (facedyn.stages.fit_baselines_dataset)."
+        )
+    return dict(m.components), dict(m.metadata.get("skipped", {}))
 
 
 def evaluate_clip(
@@ -446,51 +461,72 @@ def evaluate_clip(
     out_npz: PathLike,
     *,
     split: Mapping[str, Any],
-    n_samples: int = 5,
+    params: Mapping[str, Any] | None = None,
     seed: int = 0,
-    include_sippy: bool = True,
+    out_units: PathLike | None = None,
+    video: PathLike | None = None,
     truth: PathLike | None = None,
+    baselines: PathLike | None = None,
 ):
-    """Cross-validate a model on one test clip against baselines; write the metrics.
+    """Cross-validate a model on one test clip against the baselines; write the metrics.
 
-    The baselines are trained on the same training frames as the model. Writes the metrics
-    table (TSV), the metadata with every metric (JSON) and the per-method synthesized points
-    and per-point errors (NPZ, for the figures). With ``truth`` (the demo clip's
-    ``truth.npz``), the JSON also compares the identified model with the generating one.
+    The baselines are fitted on exactly the model's training sequences; only the test
+    samples that were measured inside the tracked segments are scored. Writes the metrics
+    table over the whole test part (TSV), the per-unit table the bootstrap resamples
+    (``out_units``), the metadata with every metric (JSON) and the per-method synthesized
+    points, per-point errors, PIT histograms and spectra (NPZ, for the figures). ``params``
+    is the config's ``evaluate:`` section; ``video`` lets the landmark detector measure the
+    inner-lip opening of the test frames; ``baselines`` the baselines fitted once for the
+    dataset (:func:`fit_baselines_dataset`; default: fitted here). With ``truth`` (the demo
+    clip's ``truth.npz``), the JSON also compares the identified model with the generating one.
     """
+    from facedyn._evaluation_io import test_part, training_points, training_set
+    from facedyn.protocol import evaluate_split
     from facedyn.synthesis import load_face_model
+    from facedyn.tracking import load_tracks
     from facedyn.truth import compare_to_truth
 
+    ep = _as_evaluate_params(params)
     model = load_face_model(model_path)
-    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
-    train_pts, train_u = _training_data(clips, model)
-    ev, (a, b) = _evaluate_part(
+    if baselines is not None and model.metadata.get("train_sequences"):
+        train = training_points(train_tracks, model)  # no speech needed: baselines are fitted
+    else:
+        clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
+        train = training_set(clips, model)
+    part, (a, b), source = test_part(
         model,
-        train_pts,
-        train_u,
-        test_tracks,
+        load_tracks(test_tracks),
         test_sound,
         split,
-        n_samples=n_samples,
-        seed=seed,
-        include_sippy=include_sippy,
+        video=video,
+        block_seconds=ep.block_seconds,
+        landmarks=ep.landmarks,
     )
+    fitted = load_baselines(baselines) if baselines is not None else None
+    ev = evaluate_split(model, train, part, ep, seed=seed, baselines=fitted)
     meta = dict(ev.meta)
     meta["test_frames"] = [int(a), int(b)]
+    meta["landmark_truth"] = source
     if truth is not None:
         from facedyn.demo import load_truth
 
         meta["model_vs_truth"] = compare_to_truth(model, load_truth(truth))
     ev = dataclasses.replace(ev, meta=meta)
-    ev.save(out_tsv, out_json)
+    ev.save(out_tsv, out_json, out_units)
+    spectra = ev.spectra
     with atomic_path(out_npz) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
             fh,
             test_frames=np.asarray([a, b]),
             fps=np.float64(model.fps),
             methods=np.asarray(list(ev.synth)),
+            freqs=np.asarray(spectra["freqs"], np.float64),
+            freqs_velocity=np.asarray(spectra["freqs_velocity"], np.float64),
             **{f"synth_{k}": v.astype(np.float32) for k, v in ev.synth.items()},
             **{f"error_{k}": v.astype(np.float32) for k, v in ev.per_point_error.items()},
+            **{f"pit_{k}": np.asarray(v, np.int64) for k, v in ev.pit.items()},
+            **{f"psd_aperture_{k}": np.asarray(v) for k, v in spectra["aperture"].items()},
+            **{f"psd_velocity_{k}": np.asarray(v) for k, v in spectra["velocity"].items()},
         )
     return ev
 
@@ -599,21 +635,31 @@ def error_figures(
         a, _ = (int(v) for v in z["test_frames"])
         fps = float(z["fps"])
     meta = json.loads(Path(metrics_json).read_text())["meta"]
-    frame_err = err["full"].mean(axis=1)
-    t = int(np.argsort(frame_err)[len(frame_err) // 2])  # the typical (median-error) frame
+    measured = np.isfinite(truth).all(axis=2)  # (T, l): the scored samples
+    with np.errstate(invalid="ignore"):
+        frame_err = np.where(measured.any(axis=1), np.nanmean(err["full"], axis=1), np.inf)
+    order = np.argsort(frame_err)
+    n_scored = int(np.isfinite(frame_err).sum())
+    t = int(order[n_scored // 2])  # the typical (median-error) scored frame
     image = read_video(video, start=a + t, stop=a + t + 1)[0][0]
-    plots.plot_error_field(image, truth[t], full[t], field, frame_index=a + t)
+    ok = measured[t]
+    plots.plot_error_field(image, truth[t, ok], full[t, ok], field, frame_index=a + t)
     n_points = truth.shape[1]
     if point is None:
         if n_points > 100:
             point = 100
         else:
             mouth = meta["mouth_idx"]
-            point = int(mouth[int(np.argmax(truth[:, mouth].std(axis=0).sum(axis=1)))])
+            spread = np.nanstd(truth[:, mouth], axis=0).sum(axis=1)
+            point = int(mouth[int(np.nanargmax(spread))])
     others = {k: err[k][:, point] for k in ("deterministic", "mean_shape") if k in err}
     plots.plot_point_error_trace(err["full"][:, point], fps, trace, point, others=others)
     table = pd.read_csv(metrics_tsv, sep="\t")
-    plots.plot_metrics_bars(table[table["method"] != "truth"], bars)
+    plots.plot_metrics_bars(
+        table[table["method"] != "truth"],
+        bars,
+        metrics=("rmse_px", "energy_score", "aperture_corr"),
+    )
 
 
 def speech_figure(
@@ -713,16 +759,153 @@ def summary_tables(
             )
 
 
-def summarize(tables: list[PathLike], out: PathLike) -> None:
-    """Mean of every metric over the test clips, one row per method (TSV)."""
+def _unit_table(tables: list[PathLike], units: list[PathLike] | None):
+    """Every (unit, method) row over the test clips: the clips' ``units.tsv`` (unit key
+    ``clip/unit``), or each clip's metrics table as one unit."""
     import pandas as pd
 
-    frames = [pd.read_csv(t, sep="\t").assign(clip=Path(t).parent.name) for t in tables]
-    allm = pd.concat(frames, ignore_index=True)
-    summary = allm.drop(columns=["clip"]).groupby("method", sort=False).mean(numeric_only=True)
-    summary.insert(0, "test_clips", allm.groupby("method", sort=False)["clip"].nunique())
+    frames = []
+    if units:
+        for t in units:
+            clip = Path(t).parent.name
+            df = pd.read_csv(t, sep="\t")
+            df.insert(0, "clip", clip)
+            df["unit"] = [f"{clip}/{u}" for u in df["unit"]]
+            frames.append(df)
+    else:
+        for t in tables:
+            clip = Path(t).parent.name
+            df = pd.read_csv(t, sep="\t")
+            df.insert(0, "clip", clip)
+            df.insert(1, "unit", clip)
+            frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def summarize(
+    tables: list[PathLike],
+    out: PathLike,
+    *,
+    units: list[PathLike] | None = None,
+    model_json: PathLike | None = None,
+    claims: PathLike | None = None,
+    html: PathLike | None = None,
+    n_resamples: int = 2000,
+    seed: int = 0,
+    reference: str = "full",
+) -> None:
+    """Every method against the paper's model over the test units, with bootstrap intervals.
+
+    Writes ``out``: the long table of :func:`facedyn.bootstrap.compare_methods` (per method
+    and metric: the mean over units with its 95 % interval, the difference from ``reference``
+    with its interval, the fraction of resamples in which ``reference`` wins, and the
+    reading). The units are the rows of the test clips' ``units`` tables (blocks of a half
+    split), else every metrics table is one unit (a test clip). With ``model_json``, also the
+    paper's claims (``claims``, TSV); with ``html``, a table for the report.
+    """
+    from facedyn.bootstrap import compare_methods
+
+    allu = _unit_table(tables, units)
+    methods = list(dict.fromkeys(allu["method"]))
+    ref = reference if reference in methods else methods[-1]
+    table = compare_methods(allu, ref, n_resamples=n_resamples, seed=seed)
+    clips = allu.groupby("method", sort=False)["clip"].nunique()
+    table.insert(2, "test_clips", table["method"].map(clips).astype(np.int64))
     with atomic_path(out) as tmp:
-        summary.reset_index().to_csv(tmp, sep="\t", index=False, float_format="%.6f")
+        table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
+    if model_json is not None and claims is not None:
+        from facedyn.claims import paper_claims
+
+        c = paper_claims(
+            allu, json.loads(Path(model_json).read_text()), n_resamples=n_resamples, seed=seed
+        )
+        with atomic_path(claims) as tmp:
+            c.to_csv(tmp, sep="\t", index=False)
+    if html is not None:
+        _comparison_html(table, html, ref)
+
+
+def _comparison_html(table, out: PathLike, reference: str) -> None:
+    """One cell per method and metric: mean [95 % interval], and the difference from the
+    reference with its interval and the reference's share of wins."""
+    import html as _html
+
+    def f(v):
+        return "" if not np.isfinite(v) else f"{v:.4g}"
+
+    metrics = list(dict.fromkeys(table["metric"]))
+    rows = []
+    for method, g in table.groupby("method", sort=False):
+        cells = [f"<th>{_html.escape(str(method))}</th>"]
+        bym = g.set_index("metric")
+        for m in metrics:
+            r = bym.loc[m]
+            text = f"{f(r['value'])}<br><small>[{f(r['value_low'])}, {f(r['value_high'])}]</small>"
+            if method != reference and np.isfinite(r["diff"]):
+                text += (
+                    f"<br><small>&Delta; {f(r['diff'])} [{f(r['diff_low'])}, "
+                    f"{f(r['diff_high'])}], {reference} wins {f(100 * r['reference_wins'])} %"
+                    f" ({_html.escape(str(r['reading']))})</small>"
+                )
+            cells.append(f"<td>{text}</td>")
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    head = "".join(f"<th>{_html.escape(m)}</th>" for m in metrics)
+    doc = (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Metrics</title><style>"
+        "td,th{padding:2px 6px;text-align:right;font-family:monospace;vertical-align:top}"
+        "</style></head><body><h3>Every method against the paper's model "
+        f"({_html.escape(reference)}): mean over test units [95 % bootstrap interval]; "
+        "&Delta; = method - reference</h3><table border=0><tr><th>method</th>"
+        f"{head}</tr>{''.join(rows)}</table></body></html>\n"
+    )
+    with atomic_path(out) as tmp:
+        tmp.write_text(doc, encoding="utf-8")
+
+
+def evaluation_figures(
+    evaluations: list[PathLike],
+    metrics_tsv: PathLike,
+    *,
+    pit: PathLike,
+    spectra: PathLike,
+    scores: PathLike,
+) -> None:
+    """Calibration (PIT histograms), spectra (lip aperture, point velocity) and the score
+    differences from the paper's model, over every test clip (the report's dataset figures)."""
+    import pandas as pd
+
+    from facedyn import plots
+
+    counts: dict[str, np.ndarray] = {}
+    psd: dict[str, dict[str, list[np.ndarray]]] = {"aperture": {}, "velocity": {}}
+    grids: dict[str, dict[int, np.ndarray]] = {}
+    for path in evaluations:
+        with np.load(path, allow_pickle=False) as z:
+            for key in z.files:
+                if key.startswith("pit_"):
+                    m = key[4:]
+                    counts[m] = counts.get(m, 0) + z[key]
+                for kind in ("aperture", "velocity"):
+                    if key.startswith(f"psd_{kind}_"):
+                        psd[kind].setdefault(key[len(f"psd_{kind}_") :], []).append(z[key])
+            for kind, key in (("aperture", "freqs"), ("velocity", "freqs_velocity")):
+                grids.setdefault(kind, {}).setdefault(z[key].size, z[key])
+    plots.plot_pit_histograms(counts, pit)
+    mean_psd = {kind: {m: _mean_same_length(v) for m, v in by.items()} for kind, by in psd.items()}
+    freqs = {}
+    for kind, by in mean_psd.items():
+        size = next((v.size for v in by.values()), 0)
+        freqs[kind] = grids.get(kind, {}).get(size, np.zeros(size))
+    plots.plot_spectra(freqs, mean_psd, spectra)
+    plots.plot_score_differences(pd.read_csv(metrics_tsv, sep="\t"), scores)
+
+
+def _mean_same_length(arrays: list[np.ndarray]) -> np.ndarray:
+    """Mean of the spectra on the most common frequency grid (clips of other lengths left out)."""
+    sizes = [a.size for a in arrays]
+    n = max(set(sizes), key=sizes.count)
+    same = [a for a in arrays if a.size == n and np.all(np.isfinite(a))]
+    return np.mean(same, axis=0) if same else np.full(n, np.nan)
 
 
 def innovations_figure(model_path: PathLike, out: PathLike) -> None:
@@ -734,6 +917,56 @@ def innovations_figure(model_path: PathLike, out: PathLike) -> None:
 
 
 # ----------------------------------------------------------------------------------- sweep
+def _validation_split(clips: list, split: Mapping[str, Any], fraction: float):
+    """The training clips cut into a fitting part and a validation part (never test frames).
+
+    A split into clips holds out every ``round(1 / fraction)``-th training clip (the first,
+    the reference, always fits); a half split holds out the last ``fraction`` of every
+    clip's training frames. Returns (fitting clips, [(clip, (start, stop)), ...]).
+    """
+    from facedyn.split import SplitParams
+
+    if SplitParams.from_config(split).kind == "clips" and len(clips) >= 2:
+        every = max(2, round(1.0 / fraction))
+        val = [k for k in range(len(clips)) if k % every == every - 1]
+        fit = [c for k, c in enumerate(clips) if k not in val]
+        return fit, [(clips[k], clips[k].frames) for k in val]
+    fit, val = [], []
+    for c in clips:
+        a, b = c.frames
+        cut = a + max(2, round((1.0 - fraction) * (b - a)))
+        fit.append(dataclasses.replace(c, frames=(a, cut)))
+        if cut < b:
+            val.append((c, (cut, b)))
+    return fit, val
+
+
+def _mode_scores(row, prefix: str) -> dict[str, float | None]:
+    """Scores of the model's modes from a table indexed by method, keys ``<prefix><mode>_*``."""
+    keys = ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtosis_gap")
+    out: dict[str, float | None] = {}
+    for method in ("deterministic", "gaussian", "full"):
+        for col in keys:
+            v = float(row.loc[method, col])
+            out[f"{prefix}{method}_{col}"] = v if np.isfinite(v) else None
+    return out
+
+
+def _part_of(model, clip, frames):
+    """A TestPart over ``frames`` of a clip (validation frames of a training clip)."""
+    from facedyn._evaluation_io import lips_of, model_columns
+    from facedyn.protocol import TestPart
+    from facedyn.split import split_audio
+
+    a, b = frames
+    tr = clip.tracks
+    cols = model_columns(tr, model)
+    pts = tr.points[a:b][:, cols].astype(np.float64)
+    mask = tr.valid[a:b][:, cols] & tr.in_segment[a:b][:, None] & np.isfinite(pts).all(axis=2)
+    audio = split_audio(clip.audio, model.fps, a, b)
+    return TestPart(pts, mask, audio, [(0, b - a)], lips=lips_of(tr, model))
+
+
 def sweep_point(
     train_tracks: list[PathLike],
     train_sounds: list[PathLike],
@@ -744,84 +977,137 @@ def sweep_point(
     n_det: int,
     n_stoch: int,
     u_dim: int,
+    features: str = "periodogram",
     audio_params: Mapping[str, Any] | None = None,
     fit_params: Mapping[str, Any] | None = None,
     split: Mapping[str, Any],
-    samples: int = 3,
+    samples: int = 5,
     seed: int = 0,
+    validation_fraction: float = 0.2,
 ) -> dict[str, Any]:
-    """Fit with fixed orders and u dimension (no textures), cross-validate, write JSON.
+    """Fit one grid point on the training data less a validation part; score both parts.
 
-    A grid point the data cannot support (orders too large for the training frames) is an
-    honest result, recorded as ``{"error": ...}`` rather than failing the sweep.
+    The model (fixed orders, ``u_dim`` and speech ``features``; no textures) is fitted on the
+    training frames less the validation part (:func:`_validation_split`), scored there
+    (``val_*``: what the sweep chooses on) and on the test clips (``test_*``: reported, never
+    chosen on). A grid point the data cannot support (orders too large) is an honest
+    result, recorded as ``{"error": ...}`` rather than failing the sweep.
     """
+    from facedyn._evaluation_io import test_part, training_set
     from facedyn._progress import Progress
-    from facedyn.errors import IdentificationError
+    from facedyn.errors import FacedynError, IdentificationError
+    from facedyn.protocol import EvaluateParams, evaluate_split
     from facedyn.synthesis import fit_face_model
+    from facedyn.tracking import load_tracks
 
-    ap = dict(audio_params or {}, u_dim=u_dim)
+    ap = dict(audio_params or {}, u_dim=u_dim, features=features)
     fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False)
-    point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim}
+    point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim, "features": features}
     clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
+    fit_clips_, val = _validation_split(clips, split, validation_fraction)
     try:
-        model = fit_face_model(clips, as_audio_params(ap), as_fit_params(fp))
-    except IdentificationError as exc:
+        model = fit_face_model(fit_clips_, as_audio_params(ap), as_fit_params(fp))
+    except (IdentificationError, FacedynError) as exc:
         result = {**point, "error": str(exc)}
         write_json(out, result)
         return result
-    tr_pts, tr_u = _training_data(clips, model)
-    rows = []
-    with Progress(len(test_tracks), f"sweep point {point}", unit="clip") as bar:
-        for t, s in zip(test_tracks, test_sounds, strict=True):
-            ev, _ = _evaluate_part(
-                model, tr_pts, tr_u, t, s, split, n_samples=samples, seed=seed, include_sippy=False
-            )
-            rows.append(ev.table.set_index("method"))
+    train = training_set(fit_clips_, model)
+    ep = EvaluateParams(samples=samples, sippy=False, landmarks="off")
+    tables: dict[str, list] = {"val_": [], "test_": []}
+    with Progress(len(val) + len(test_tracks), f"sweep point {point}", unit="part") as bar:
+        for clip, frames in val:
+            part = _part_of(model, clip, frames)
+            if part.mask.any():
+                ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
+                tables["val_"].append(ev.table.set_index("method"))
             bar.update()
-    mean = sum(rows) / len(rows)
+        for t, s in zip(test_tracks, test_sounds, strict=True):
+            part, _, _ = test_part(model, load_tracks(t), s, split, landmarks="off")
+            ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
+            tables["test_"].append(ev.table.set_index("method"))
+            bar.update()
     result = {
         **point,
-        "n_train_frames": int(tr_pts.shape[0]),
+        "n_fit_frames": int(train.n_frames),
+        "n_validation_parts": len(tables["val_"]),
         "shape_components": int(model.shape.n_components_),
         "corrections": list(model.system.corrections_),
     }
-    for method in ("deterministic", "full", "gaussian", "ridge", "mean_shape"):
-        for col in ("rmse_px", "aperture_corr", "lmd_px"):
-            v = float(mean.loc[method, col])
-            result[f"{method}_{col}"] = v if np.isfinite(v) else None
+    for prefix, rows in tables.items():
+        if rows:
+            result.update(_mode_scores(sum(rows) / len(rows), prefix))
     write_json(out, result)
     return result
 
 
+#: What the sweep chooses on (validation part of the training data), and which way.
+SWEEP_CRITERIA = {
+    "full_energy_score": ("val_full_energy_score", "lower"),
+    "deterministic_rmse_px": ("val_deterministic_rmse_px", "lower"),
+    "deterministic_aperture_corr": ("val_deterministic_aperture_corr", "higher"),
+}
+
+
 def sweep_summary(
-    points: list[PathLike], model_summary_path: PathLike, out: PathLike, heatmap: PathLike
+    points: list[PathLike],
+    model_summary_path: PathLike,
+    out: PathLike,
+    heatmap: PathLike,
+    *,
+    criterion: str = "full_energy_score",
+    chosen: PathLike | None = None,
 ) -> None:
-    """Table of every grid point and heatmaps of validation RMSE (automatic orders marked)."""
+    """Table of every grid point, the point the validation criterion chooses, and heatmaps.
+
+    The chosen point minimises (or maximises) ``criterion`` on the validation part of the
+    training data (:data:`SWEEP_CRITERIA`); its test scores are reported next to it, never
+    used to choose. Written to ``chosen`` (JSON) with the best point of every speech feature
+    set, so the features compare at their own best orders.
+    """
     import pandas as pd
 
     from facedyn import plots
 
     rows = [json.loads(Path(p).read_text()) for p in points]
-    table = pd.DataFrame(rows).sort_values(["u_dim", "n_det", "n_stoch"])
+    table = pd.DataFrame(rows)
+    if "features" not in table:
+        table["features"] = "periodogram"
+    table = table.sort_values(["features", "u_dim", "n_det", "n_stoch"])
     with atomic_path(out) as tmp:
         table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
+    key, sense = SWEEP_CRITERIA[criterion]
     auto = json.loads(Path(model_summary_path).read_text())
-    chosen = (int(auto["n_det"]), int(auto["n_stoch"]))
-    grid = table.dropna(subset=["full_rmse_px"]) if "full_rmse_px" in table else table
-    facets = sorted(table["u_dim"].unique())
-    in_grid = {
-        int(u): chosen
-        for u in facets
-        if (
-            (grid["u_dim"] == u) & (grid["n_det"] == chosen[0]) & (grid["n_stoch"] == chosen[1])
-        ).any()
+    valid = table.dropna(subset=[key]) if key in table else table.iloc[0:0]
+
+    def best(t):
+        if t.empty:
+            return None
+        r = t.loc[t[key].idxmin() if sense == "lower" else t[key].idxmax()]
+        return {
+            k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in r.to_dict().items()
+        }
+
+    if chosen is not None:
+        doc = {
+            "criterion": criterion,
+            "column": key,
+            "sense": sense,
+            "chosen": best(valid),
+            "best_per_features": {f: best(g) for f, g in valid.groupby("features")},
+            "automatic_orders": {"n_det": auto.get("n_det"), "n_stoch": auto.get("n_stoch")},
+        }
+        write_json(chosen, doc)
+    shown = valid if not valid.empty else table
+    value = key if key in shown else "val_deterministic_rmse_px"
+    labels = [f"{f}, u={u}" for f, u in zip(shown["features"], shown["u_dim"], strict=True)]
+    facets = shown.assign(facet=labels)
+    auto_pt = (int(auto["n_det"]), int(auto["n_stoch"]))
+    marks = {
+        fv: auto_pt
+        for fv, g in facets.groupby("facet")
+        if ((g["n_det"] == auto_pt[0]) & (g["n_stoch"] == auto_pt[1])).any()
     }
     plots.plot_sweep_heatmap(
-        grid,
-        heatmap,
-        x="n_det",
-        y="n_stoch",
-        value="deterministic_rmse_px",
-        chosen=in_grid or None,
-        facet="u_dim",
+        facets, heatmap, x="n_det", y="n_stoch", value=value, chosen=marks or None, facet="facet"
     )

@@ -22,7 +22,7 @@ TIMING_KEYS = frozenset({"seconds", "fit_seconds", "fps_processing", "elapsed", 
 
 
 def write_tiny_config(work: Path, sweep: dict | None = None, truth: bool = True) -> Path:
-    """A tiny config (4 s demo clip, 60 points, 2 samples, no SIPPY) in ``work``.
+    """A tiny config (4 s demo clip, 60 points, 2 to 4 samples, no SIPPY) in ``work``.
 
     ``sweep`` replaces the sweep grid (default: two points, n_det 1 and 2).
     """
@@ -37,6 +37,8 @@ def write_tiny_config(work: Path, sweep: dict | None = None, truth: bool = True)
     cfg["synthesis"]["samples"] = 2
     cfg["evaluate"]["sippy"] = False
     cfg["evaluate"]["filmstrip_frames"] = 3
+    cfg["evaluate"]["samples"] = 4
+    cfg["evaluate"]["bootstrap"] = 200
     cfg["sweep"] = sweep or {"n_det": [1, 2], "n_stoch": [1], "u_dim": [2], "samples": 2}
     row = "demo\tdata/demo/demo.mp4\tdata/demo/demo.wav"
     if truth:

@@ -43,7 +43,7 @@ def env_with_venv(env: dict) -> dict:
 def sweep_results(work: Path) -> dict:
     out = {}
     for nd, ns, u in POINTS:
-        p = work / f"results/tiny/sweep/nd~{nd}/ns~{ns}/u~{u}/metrics.json"
+        p = work / f"results/tiny/sweep/periodogram/nd~{nd}/ns~{ns}/u~{u}/metrics.json"
         out[(nd, ns, u)] = json.loads(p.read_text())
     return out
 

@@ -64,6 +64,14 @@ EXPECTED = [
     "results/tiny/model.json",
     "results/tiny/figures/innovations.png",
     "results/tiny/metrics.tsv",
+    "results/tiny/claims.tsv",
+    "results/tiny/tables/metrics.html",
+    "results/tiny/baselines.npz",
+    "results/tiny/baselines.json",
+    "results/tiny/figures/pit.png",
+    "results/tiny/figures/spectra.png",
+    "results/tiny/figures/scores.png",
+    "results/tiny/test/demo/units.tsv",
     "results/tiny/test/demo/synth.npz",
     "results/tiny/test/demo/side_by_side.mp4",
     "results/tiny/test/demo/figures/filmstrip.png",
@@ -71,10 +79,11 @@ EXPECTED = [
     "results/tiny/test/demo/figures/point_error.png",
     "results/tiny/test/demo/figures/metrics.png",
     "results/tiny/test/demo/metrics.json",
-    "results/tiny/sweep/nd~1/ns~1/u~2/metrics.json",
-    "results/tiny/sweep/nd~2/ns~1/u~2/metrics.json",
+    "results/tiny/sweep/periodogram/nd~1/ns~1/u~2/metrics.json",
+    "results/tiny/sweep/periodogram/nd~2/ns~1/u~2/metrics.json",
     "results/tiny/sweep/summary.tsv",
     "results/tiny/sweep/heatmap.png",
+    "results/tiny/sweep/chosen.json",
 ]
 
 
@@ -91,20 +100,32 @@ def test_every_output_exists_and_is_not_empty(workflow_run):
 
 def test_metrics_are_finite_and_model_beats_mean_shape(workflow_run):
     work, _ = workflow_run
-    table = pd.read_csv(work / "results/tiny/metrics.tsv", sep="\t").set_index("method")
-    for method in ("mean_shape", "ridge", "nearest_neighbour", "deterministic", "gaussian", "full"):
-        assert math.isfinite(table.loc[method, "rmse_px"]), method
-    assert table.loc["deterministic", "rmse_px"] < table.loc["mean_shape", "rmse_px"]
+    table = pd.read_csv(work / "results/tiny/metrics.tsv", sep="\t")
+    rmse = table[table["metric"] == "rmse_px"].set_index("method")
+    methods = ("mean_shape", "lagged_ridge", "arx", "nearest_neighbour", "deterministic", "full")
+    for method in (*methods, "gaussian", "lagged_ridge_sampled"):
+        assert math.isfinite(rmse.loc[method, "value"]), method
+    assert rmse.loc["deterministic", "value"] < rmse.loc["mean_shape", "value"]
+    # every comparison with the paper's model carries its interval and reading
+    others = rmse.drop(index=["full", "truth"])
+    assert others[["diff_low", "diff_high", "reference_wins"]].notna().all().all()
+    assert set(others["reading"]) <= {"reference better", "tie", "reference worse"}
     meta = json.loads((work / "results/tiny/test/demo/metrics.json").read_text())["meta"]
     assert "model_vs_truth" in meta  # the demo clip's identified vs generating model
+    claims = pd.read_csv(work / "results/tiny/claims.tsv", sep="\t")
+    assert "innovations_non_gaussian" in set(claims["id"])
 
 
 def test_sweep_points_are_separate_jobs_with_their_orders(workflow_run):
     work, _ = workflow_run
     summary = pd.read_csv(work / "results/tiny/sweep/summary.tsv", sep="\t")
     assert sorted(summary["n_det"]) == [1, 2]
-    assert set(summary["u_dim"]) == {2}
-    assert summary["deterministic_rmse_px"].notna().all()
+    assert set(summary["u_dim"]) == {2} and set(summary["features"]) == {"periodogram"}
+    assert summary["val_deterministic_rmse_px"].notna().all()
+    assert summary["test_full_energy_score"].notna().all()
+    chosen = json.loads((work / "results/tiny/sweep/chosen.json").read_text())
+    assert chosen["criterion"] == "full_energy_score"
+    assert chosen["chosen"]["n_det"] in (1, 2)
 
 
 def test_rerun_has_nothing_to_do(workflow_run):

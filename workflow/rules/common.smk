@@ -144,6 +144,10 @@ def all_outputs():
         f"results/{DATASET}/tables/tracks.html",
         f"results/{DATASET}/figures/innovations.png",
         f"results/{DATASET}/metrics.tsv",
+        f"results/{DATASET}/claims.tsv",
+        f"results/{DATASET}/figures/pit.png",
+        f"results/{DATASET}/figures/spectra.png",
+        f"results/{DATASET}/figures/scores.png",
         *per_test("results/{dataset}/test/{clip}/side_by_side.mp4"),
         *per_test("results/{dataset}/test/{clip}/figures/filmstrip.png"),
         *per_test("results/{dataset}/test/{clip}/figures/error_field.png"),
@@ -154,5 +158,6 @@ def all_outputs():
         outs += [
             f"results/{DATASET}/sweep/summary.tsv",
             f"results/{DATASET}/sweep/heatmap.png",
+            f"results/{DATASET}/sweep/chosen.json",
         ]
     return outs

@@ -1,9 +1,40 @@
+rule baselines:
+    input:
+        unpack(train_inputs),
+        model=rules.fit.output.model,
+    output:
+        baselines="results/{dataset}/baselines.npz",
+        summary=report(
+            "results/{dataset}/baselines.json",
+            caption="../report/baselines.rst",
+            category="5. Evaluation",
+            labels={"table": "what each baseline chose"},
+        ),
+    params:
+        split=SPLIT,
+        evaluate=config["evaluate"],
+    resources:
+        mem_mb=lambda wildcards, attempt: 3000 * attempt,
+        runtime=30,
+    threads: 1
+    log:
+        "logs/{dataset}/baselines.log",
+    benchmark:
+        "benchmarks/{dataset}/baselines.tsv"
+    conda:
+        "../envs/facedyn.yaml"
+    script:
+        "../scripts/baselines.py"
+
+
 rule evaluate:
     input:
         unpack(train_inputs),
         model=rules.fit.output.model,
+        baselines=rules.baselines.output.baselines,
         test_tracks="results/{clip}/tracks.npz",
         test_sound=clip_sound,
+        video=clip_video,
         truth=clip_truth,
     output:
         tsv=report(
@@ -15,12 +46,13 @@ rule evaluate:
         ),
         json="results/{dataset}/test/{clip}/metrics.json",
         npz="results/{dataset}/test/{clip}/evaluation.npz",
+        units="results/{dataset}/test/{clip}/units.tsv",
     params:
         split=SPLIT,
-        synthesis=config["synthesis"],
-        sippy=config["evaluate"]["sippy"],
+        evaluate=config["evaluate"],
+        seed=config["synthesis"]["seed"],
     resources:
-        mem_mb=lambda wildcards, attempt: 2000 * attempt,
+        mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
     threads: 1
     log:
@@ -107,18 +139,32 @@ rule innovations_figure:
 rule metrics_summary:
     input:
         tables=per_test("results/{dataset}/test/{clip}/metrics.tsv"),
+        units=per_test("results/{dataset}/test/{clip}/units.tsv"),
+        model=rules.fit.output.summary,
     output:
         tsv=report(
             "results/{dataset}/metrics.tsv",
             caption="../report/metrics_summary.rst",
             category="5. Evaluation",
-            labels={"table": "metrics, all test clips"},
+            labels={"table": "every method against the paper's model, with intervals"},
+        ),
+        html=report(
+            "results/{dataset}/tables/metrics.html",
+            caption="../report/metrics_summary.rst",
+            category="5. Evaluation",
+            labels={"table": "metrics with bootstrap intervals (html)"},
+        ),
+        claims=report(
+            "results/{dataset}/claims.tsv",
+            caption="../report/claims.rst",
+            category="5. Evaluation",
+            labels={"table": "the paper's claims and the goals, true or false"},
         ),
     params:
-        facedyn=FACEDYN,
+        evaluate=config["evaluate"],
     resources:
-        mem_mb=lambda wildcards, attempt: 500 * attempt,
-        runtime=5,
+        mem_mb=lambda wildcards, attempt: 1000 * attempt,
+        runtime=10,
     threads: 1
     log:
         "logs/{dataset}/metrics_summary.log",
@@ -126,5 +172,42 @@ rule metrics_summary:
         "benchmarks/{dataset}/metrics_summary.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} summarize {input.tables} --out {output.tsv} > {log} 2>&1"
+    script:
+        "../scripts/metrics_summary.py"
+
+
+rule evaluation_figures:
+    input:
+        evaluations=per_test("results/{dataset}/test/{clip}/evaluation.npz"),
+        tsv=rules.metrics_summary.output.tsv,
+    output:
+        pit=report(
+            "results/{dataset}/figures/pit.png",
+            caption="../report/pit.rst",
+            category="5. Evaluation",
+            labels={"figure": "calibration (PIT histograms)"},
+        ),
+        spectra=report(
+            "results/{dataset}/figures/spectra.png",
+            caption="../report/spectra.rst",
+            category="5. Evaluation",
+            labels={"figure": "aperture and velocity spectra"},
+        ),
+        scores=report(
+            "results/{dataset}/figures/scores.png",
+            caption="../report/scores.rst",
+            category="5. Evaluation",
+            labels={"figure": "differences from the paper's model"},
+        ),
+    resources:
+        mem_mb=lambda wildcards, attempt: 1000 * attempt,
+        runtime=10,
+    threads: 1
+    log:
+        "logs/{dataset}/evaluation_figures.log",
+    benchmark:
+        "benchmarks/{dataset}/evaluation_figures.tsv"
+    conda:
+        "../envs/facedyn.yaml"
+    script:
+        "../scripts/evaluation_figures.py"

@@ -1,24 +1,34 @@
+# The sweep: every (speech features, n_det, n_stoch, u_dim) is its own job, fitted on the
+# training data less a validation part and scored there (what it chooses on) and on the test
+# clips (reported only).
+SWEEP_FEATURES = SWEEP["features"] or [config["audio"]["features"]]
+SWEEP_GRID = [(f, nd, ns, u) for f in SWEEP_FEATURES for (nd, ns, u) in SWEEP_POINTS]
+
+
 rule sweep_point:
     input:
         unpack(train_inputs),
         test_tracks=[f"results/{c}/tracks.npz" for c in TEST_CLIPS],
         test_sounds=[sound_of(c) for c in TEST_CLIPS],
     output:
-        metrics="results/{dataset}/sweep/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
+        metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
+    wildcard_constraints:
+        features="periodogram|logmel|mfcc",
     params:
         audio=config["audio"],
         model=config["model"],
         split=SPLIT,
         samples=config["sweep"]["samples"],
         seed=config["synthesis"]["seed"],
+        validation_fraction=config["sweep"]["validation_fraction"],
     resources:
         mem_mb=lambda wildcards, attempt: 1500 * attempt,
         runtime=20,
     threads: 1
     log:
-        "logs/{dataset}/sweep/nd~{nd}/ns~{ns}/u~{u}/sweep_point.log",
+        "logs/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/sweep_point.log",
     benchmark:
-        "benchmarks/{dataset}/sweep/nd~{nd}/ns~{ns}/u~{u}/sweep_point.tsv"
+        "benchmarks/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/sweep_point.tsv"
     conda:
         "../envs/facedyn.yaml"
     script:
@@ -28,12 +38,13 @@ rule sweep_point:
 rule sweep_summary:
     input:
         points=expand(
-            "results/{dataset}/sweep/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
+            "results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
             zip,
-            dataset=[DATASET] * len(SWEEP_POINTS),
-            nd=[p[0] for p in SWEEP_POINTS],
-            ns=[p[1] for p in SWEEP_POINTS],
-            u=[p[2] for p in SWEEP_POINTS],
+            dataset=[DATASET] * len(SWEEP_GRID),
+            features=[p[0] for p in SWEEP_GRID],
+            nd=[p[1] for p in SWEEP_GRID],
+            ns=[p[2] for p in SWEEP_GRID],
+            u=[p[3] for p in SWEEP_GRID],
         ),
         model=rules.fit.output.summary,
     output:
@@ -41,7 +52,7 @@ rule sweep_summary:
             "results/{dataset}/sweep/summary.tsv",
             caption="../report/sweep_summary.rst",
             category="6. Sweep",
-            labels={"table": "validation error over the grid"},
+            labels={"table": "validation and test scores over the grid"},
         ),
         heatmap=report(
             "results/{dataset}/sweep/heatmap.png",
@@ -49,8 +60,14 @@ rule sweep_summary:
             category="6. Sweep",
             labels={"figure": "heatmaps"},
         ),
+        chosen=report(
+            "results/{dataset}/sweep/chosen.json",
+            caption="../report/sweep_chosen.rst",
+            category="6. Sweep",
+            labels={"table": "the chosen point"},
+        ),
     params:
-        facedyn=FACEDYN,
+        criterion=config["sweep"]["criterion"],
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -61,6 +78,5 @@ rule sweep_summary:
         "benchmarks/{dataset}/sweep/sweep_summary.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} sweep-summary {input.points} --model-summary {input.model} "
-        "--out {output.tsv} --heatmap {output.heatmap} > {log} 2>&1"
+    script:
+        "../scripts/sweep_summary.py"

@@ -211,6 +211,22 @@ properties:
         maximum: 1000
         description: Largest lead searched by the automatic estimate, ms.
         default: 200.0
+      features:
+        enum: [periodogram, logmel, mfcc]
+        description: "What the PCA reduces to u(t): periodogram (the paper's n_coeffs bands), logmel (n_mels log-mel bands of the same window) or mfcc (n_mfcc cepstra of those bands with deltas and delta-deltas)."
+        default: periodogram
+      n_mels:
+        type: integer
+        minimum: 4
+        maximum: 128
+        description: Mel bands of the logmel and mfcc features (HTK mel scale, 20 Hz - 8 kHz).
+        default: 40
+      n_mfcc:
+        type: integer
+        minimum: 1
+        maximum: 64
+        description: Cepstra kept by the mfcc features (at most n_mels); each comes with its delta and delta-delta.
+        default: 13
   split:
     type: object
     description: Train/test split for cross-validation.
@@ -328,6 +344,44 @@ properties:
         maximum: 12
         description: Frames shown in the filmstrip (Fig. 4).
         default: 6
+      samples:
+        type: integer
+        minimum: 1
+        maximum: 200
+        description: Motions drawn per test clip by every sampled method (the model's full and gaussian modes, every baseline's sampled version); the scoring rules want at least 20.
+        default: 20
+      block_seconds:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 60
+        description: Length of the bootstrap units of a half split (blocks of the test part); a split into clips resamples the test clips.
+        default: 1.0
+      bootstrap:
+        type: integer
+        minimum: 100
+        maximum: 100000
+        description: Paired bootstrap resamples of every comparison with the paper's model.
+        default: 2000
+      bootstrap_seed:
+        type: integer
+        minimum: 0
+        description: Seed of the bootstrap resampling (fixed, so reruns give identical intervals).
+        default: 0
+      cv_folds:
+        type: integer
+        minimum: 2
+        maximum: 20
+        description: Folds of the baselines' cross-validation (over training clips; over time blocks when there are fewer clips).
+        default: 5
+      variogram_points:
+        type: [integer, "null"]
+        minimum: 2
+        description: Mouth points (those that move most in training) whose coordinate pairs the variogram score uses; null = every point (cost grows with its square).
+        default: 24
+      landmarks:
+        enum: [auto, "on", "off"]
+        description: "Inner-lip opening of the landmark detector on every test frame as an independent truth of the aperture: auto (when installed), on (required) or off."
+        default: auto
   sweep:
     type: object
     description: Grids of the parameter sweep; each point (n_det, n_stoch, u_dim) is its own job. Empty lists switch the sweep off.
@@ -353,5 +407,20 @@ properties:
         type: integer
         minimum: 1
         maximum: 50
-        description: Samples of the full model per sweep point.
+        description: Samples of the sampled modes per sweep point.
         default: 3
+      features:
+        type: array
+        items: {enum: [periodogram, logmel, mfcc]}
+        description: Speech features to try (each combination with the orders and u_dim is its own job); empty = the audio section's features.
+        default: []
+      criterion:
+        enum: [full_energy_score, deterministic_rmse_px, deterministic_aperture_corr]
+        description: What the sweep chooses on, measured on the validation part of the training data (never the test clips).
+        default: full_energy_score
+      validation_fraction:
+        type: number
+        exclusiveMinimum: 0
+        exclusiveMaximum: 1
+        description: "Validation part of the training data: every round(1 / fraction)-th training clip (split into clips), or the last fraction of each clip's training frames (half split)."
+        default: 0.2

@@ -15,8 +15,10 @@ run_logged(
     sm.output.json,
     sm.output.npz,
     split=sm.params.split,
-    n_samples=sm.params.synthesis["samples"],
-    seed=sm.params.synthesis["seed"],
-    include_sippy=sm.params.sippy,
+    params=sm.params.evaluate,
+    seed=sm.params.seed,
+    out_units=sm.output.units,
+    video=sm.input.video,
     truth=sm.input.truth or None,
+    baselines=sm.input.baselines,
 )

@@ -1,4 +1,4 @@
-"""Snakemake adapter of rule sweep_point: fit and cross-validate one grid point."""
+"""Snakemake adapter of rule sweep_point: fit one grid point, score validation and test."""
 
 from facedyn.stages import run_logged, sweep_point
 
@@ -14,9 +14,11 @@ run_logged(
     n_det=int(sm.wildcards.nd),
     n_stoch=int(sm.wildcards.ns),
     u_dim=int(sm.wildcards.u),
+    features=sm.wildcards.features,
     audio_params=sm.params.audio,
     fit_params=sm.params.model,
     split=sm.params.split,
     samples=sm.params.samples,
     seed=sm.params.seed,
+    validation_fraction=sm.params.validation_fraction,
 )

@@ -1,0 +1,71 @@
+"""Where a workflow run's time goes: Snakemake's per-job benchmarks summed per rule.
+
+Every rule writes ``benchmarks/.../<rule>.tsv`` (wall seconds, CPU seconds, peak memory).
+This sums them per rule for one config's dataset and clips and prints a Markdown table (wall
+time is per job; on 2 cores two jobs run side by side, so the run's wall time is about half
+the sum when the machine is otherwise idle).
+
+    .venv/bin/python bench/workflow_time.py --config config/grid.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+
+def rule_of(path: Path) -> str:
+    """The rule a benchmark file belongs to: its name, or its folder's for per-clip figures
+    (``benchmarks/{dataset}/speech_figure/{clip}.tsv``)."""
+    return path.parent.name if path.parent.name == "speech_figure" else path.stem
+
+
+def collect(config: Path, root: Path) -> pd.DataFrame:
+    cfg = yaml.safe_load(config.read_text())
+    clips = pd.read_csv(cfg["clips"], sep="\t", comment="#")["clip"].tolist()
+    files = list((root / "benchmarks" / cfg["dataset"]).rglob("*.tsv"))
+    files += [root / "benchmarks" / c / "track.tsv" for c in clips]
+    rows = []
+    for f in files:
+        if not f.is_file():
+            continue
+        b = pd.read_csv(f, sep="\t").iloc[-1]
+        rows.append(
+            {
+                "rule": rule_of(f),
+                "wall_s": float(b["s"]),
+                "cpu_s": float(b["cpu_time"]),
+                "max_rss_mb": float(b["max_rss"]),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", type=Path, required=True)
+    p.add_argument("--root", type=Path, default=Path("."))
+    args = p.parse_args()
+    t = collect(args.config, args.root)
+    g = t.groupby("rule").agg(
+        jobs=("wall_s", "size"),
+        wall_s=("wall_s", "sum"),
+        cpu_s=("cpu_s", "sum"),
+        max_rss_mb=("max_rss_mb", "max"),
+    )
+    g = g.sort_values("wall_s", ascending=False)
+    g.loc["total"] = [g["jobs"].sum(), g["wall_s"].sum(), g["cpu_s"].sum(), g["max_rss_mb"].max()]
+    print("| rule | jobs | wall s (sum) | CPU s (sum) | peak RSS MB |")
+    print("|---|---|---|---|---|")
+    for rule, r in g.iterrows():
+        print(
+            f"| {rule} | {int(r['jobs'])} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
+            f"{r['max_rss_mb']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

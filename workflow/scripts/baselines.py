@@ -1,0 +1,16 @@
+"""Snakemake adapter of rule baselines: fit every baseline once on the training sequences."""
+
+from facedyn.stages import fit_baselines_dataset, run_logged
+
+sm = snakemake  # noqa: F821 (injected by Snakemake)
+run_logged(
+    sm.log[0],
+    fit_baselines_dataset,
+    sm.input.model,
+    list(sm.input.tracks),
+    list(sm.input.sounds),
+    sm.output.baselines,
+    split=sm.params.split,
+    params=sm.params.evaluate,
+    summary=sm.output.summary,
+)
