@@ -1,8 +1,8 @@
-# GRID corpus, speaker s1 (40 sentences, 360x288 at 25 fps, CC BY 4.0), read from data/grid/s1,
+# GRID corpus, speaker s1 (240 sentences, 360x288 at 25 fps, CC BY 4.0), read from data/grid/s1,
 # where `make grid SPEAKER=s1` puts them (downloaded from doi 10.5281/zenodo.3625687, or linked
 # to ../shared/data/grid/s1 when that copy exists; every file checked against SHA-256 sums).
-# One model on 30 clips, cross-validated on the 10 others (every fourth clip of the sorted
-# table, so every command word is in both).
+# Fixed split: the clip table lists the 240 clips sorted by name, every 6th one (rows 6, 12,
+# ..., 240) tests, the other 200 train (bbaf3s, the first, is the tracking reference).
 #   make grid SPEAKER=s1
 #   .venv/bin/snakemake --configfile config/grid.yaml --cores 2
 dataset: grid_s1
@@ -20,6 +20,7 @@ audio:
   log_power: true
   u_dim: 4
   lead_ms: 0
+  features: periodogram
 
 split:
   kind: clips
@@ -28,6 +29,10 @@ model:
   n_det: null
   n_stoch: null
   horizon: 5
+  # Declared protocol: 16 shape coordinates (65 % of the training shape variance; GRID's small
+  # MPEG-1 faces spread the rest over hundreds of noise directions: the 99 % default keeps 204
+  # of 400, which the identification cannot fit in the runtime budget).
+  shape_components: 16
   shape_variance: 0.99
   seed: 0
 
@@ -37,10 +42,17 @@ synthesis:
 
 evaluate:
   sippy: true
+  samples: 20
+  bootstrap: 2000
+  bootstrap_seed: 0
   filmstrip_frames: 6
 
 sweep:
-  n_det: [1, 2, 4, 6]
-  n_stoch: [0, 2, 4]
-  u_dim: [4]
-  samples: 3
+  # chosen on every 5th training clip (40 validation clips), never on the 40 test clips
+  n_det: [2, 4]
+  n_stoch: [0, 8]
+  u_dim: [4, 16]
+  features: [periodogram, mfcc]
+  samples: 5
+  criterion: full_energy_score
+  validation_fraction: 0.2

@@ -1,0 +1,63 @@
+# Real talking-head recordings (../shared/data/talking, one speaker each, 25 fps, compressed,
+# with their original sound): the paper's protocol on each video, its first half trains and
+# the second half is synthesized from its speech alone and scored. One video per run (the
+# workflow holds one dataset per config): this file runs the anchor video; the two others add
+# their overlay (dataset, clip table, and for the 8-s clip a smaller shape model):
+#   .venv/bin/snakemake --configfile config/talking.yaml --cores 2
+#   .venv/bin/snakemake --configfile config/talking.yaml config/talking_kitchen.yaml --cores 2
+#   .venv/bin/snakemake --configfile config/talking.yaml config/talking_hdtf.yaml --cores 2
+# The videos are read in place, never copied (clips_root). Every setting below is the
+# package default or a declared protocol fixed before any test score was seen; none was tuned
+# on these videos.
+dataset: talking_anchor
+clips: config/talking_anchor.tsv
+clips_root: ../shared/data/talking
+
+tracking:
+  max_points: 200
+  stabilize: similarity  # remove head motion (stored; the model describes the face, not the pose)
+
+audio:
+  window_ms: 40
+  n_coeffs: 256
+  log_power: true
+  u_dim: 4
+  lead_ms: 0
+  features: periodogram
+
+split:
+  kind: half
+  train_fraction: 0.5
+
+model:
+  n_det: null
+  n_stoch: null
+  # Declared protocol for the real recordings: 8 shape coordinates (80-88 % of the training
+  # shape variance of the two 20-s videos; the 99 % default keeps about 70, more than 250
+  # training frames can identify) and a horizon of 5 frames (0.2 s).
+  horizon: 5
+  shape_components: 8
+  shape_variance: 0.99
+  seed: 0
+
+synthesis:
+  samples: 5
+  seed: 0
+
+evaluate:
+  sippy: true
+  samples: 20
+  block_seconds: 1.0   # the bootstrap resamples 1-s blocks of the test half
+  bootstrap: 2000
+  bootstrap_seed: 0
+  filmstrip_frames: 6
+
+sweep:
+  # chosen on the last 20 % of the training half (validation), never on the test half
+  n_det: [2, 4, 8]
+  n_stoch: [0, 4]
+  u_dim: [4, 16]
+  features: [periodogram, logmel, mfcc]
+  samples: 5
+  criterion: full_energy_score
+  validation_fraction: 0.2
