@@ -328,6 +328,9 @@ def model_summary(model) -> dict[str, Any]:
         "innovation_kurtosis": [float(k) for k in ica.kurtosis_],
         "innovation_normality_p": [float(p) for p in ica.normality_pvalue_],
         "corrections": list(s.corrections_),
+        "method": str(s.method),
+        "horizon": int(s.horizon_),
+        "order_selection": s.order_selection_,
         **{k: v for k, v in model.metadata.items() if k in ("n_train_frames", "train_frames")},
     }
 

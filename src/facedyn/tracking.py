@@ -116,6 +116,12 @@ _LANDMARK_SIZE = 1.3
 #: widened by this many inter-ocular distances (facedyn.landmarks.lower_face_polygon).
 _MASK_TOP = 0.5
 _MASK_MARGIN = 0.0
+#: With landmarks, a measured point farther than _DRIFT_LIMIT face sizes from its landmark-map
+#: position is a drift (checked every _DRIFT_EVERY frames at least).
+_DRIFT_LIMIT = 0.06
+_DRIFT_EVERY = 5
+#: No points within this many face sizes of the inner lip contour (2 px on a 100 px face).
+_MOUTH_BAND = 0.0
 _AUTO_REFINE_WIN = (0.045, 7, 41)
 _AUTO_BLOCK = (0.03, 3, 9)
 _AUTO_FB = (0.004, 0.5, 3.0)
@@ -538,6 +544,7 @@ class _Face:
     landmarks: NDArray[np.float64] | None = None
     lower_face: NDArray[np.float64] | None = None
     inner_mouth: NDArray[np.float64] | None = None
+    anchors: NDArray[np.float64] | None = None
 
 
 def _find_face(
@@ -559,6 +566,9 @@ def _find_face(
                 backend.lower_face_polygon(lm, top=_MASK_TOP, margin=_MASK_MARGIN), np.float64
             ),
             inner_mouth=np.asarray(lm.group("inner_lip"), np.float64),
+            # the dense face mesh (478 vertices) when the backend has one: its map follows
+            # the cheeks under a head turn, where the 68 points' jaw line slides
+            anchors=np.asarray(lm.mesh if lm.mesh is not None else lm.points, np.float64),
         )
     box = _haar_face(_gray(image))
     if box is None:
@@ -602,8 +612,14 @@ def _mask_from_face(
             polygon = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
         mask = _polygon_mask(polygon, (h, w))
         if face.inner_mouth is not None and face.inner_mouth.shape[0] >= 3:
-            # the inside of an open mouth (teeth, tongue) is not face surface
-            mask &= ~_polygon_mask(face.inner_mouth, (h, w))
+            # the inside of an open mouth (teeth, tongue) is not face surface, and the line
+            # where the lips meet is an occluding edge that splits in two when they part: no
+            # points within _MOUTH_BAND face sizes of the inner lip contour
+            inner = _polygon_mask(face.inner_mouth, (h, w)).astype(np.uint8)
+            cv2.polylines(inner, [np.round(face.inner_mouth).astype(np.int32)], True, 1, 1)
+            r = max(1, round(_MOUTH_BAND * face.size))
+            band = cv2.dilate(inner, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+            mask &= ~band.astype(bool)
     elif params.mask == "polygon":
         polygon = np.asarray(params.polygon, np.float64).reshape(-1, 2)
         mask = _polygon_mask(polygon, (h, w))
@@ -883,9 +899,13 @@ def _register(
     """
     win = int(rp["win_size"])
     h0, w0 = ref_gray.shape
-    lmk = None if face is None else face.landmarks
+    lmk = None if face is None else face.anchors
     info: dict[str, Any] = {"n_reference": int(ref_pts.shape[0])}
     if ref_lmk is not None and lmk is not None and backend is not None:
+        if ref_lmk.shape != lmk.shape:  # a 68-point reference and a face mesh, or back
+            ref_lmk, lmk = (
+                a if a.shape[0] == 68 else a[backend.MESH_TO_68] for a in (ref_lmk, lmk)
+            )
         init = backend.piecewise_affine_map(ref_lmk, lmk)(ref_pts.astype(np.float64))
         sim = _similarity_prior(ref_lmk, lmk, threshold=max(2.0, rp["face_size"] * 0.02))
         info["init"] = "landmarks"
@@ -1051,8 +1071,9 @@ class _Tracker:
         self.segments: list[list[int]] = []
         self.pos: list[NDArray[np.float32] | None] = []
         self.val: list[NDArray[np.bool_] | None] = []
-        self.lmk: list[NDArray[np.float64] | None] = []
-        self.fails = {"status": 0, "fb": 0, "appearance": 0}
+        self.lmk: list[NDArray[np.float64] | None] = []  # 68 landmarks per frame (output)
+        self.anc: list[NDArray[np.float64] | None] = []  # map anchors per frame (face mesh)
+        self.fails = {"status": 0, "fb": 0, "appearance": 0, "drift": 0}
         self.events: list[dict[str, Any]] = []
         self.revalidated = 0
         self.fallbacks = 0
@@ -1114,7 +1135,7 @@ class _Tracker:
         self.ref_frame = np.ascontiguousarray(frame)
         self.ref_gray = gray
         self.ref_pts = pts.astype(np.float32)
-        self.ref_lmk = None if face is None else face.landmarks
+        self.ref_lmk = None if face is None else face.anchors
         self.ids = np.arange(pts.shape[0], dtype=np.int64)
         self.polygon = polygon
         self.ref_size = size
@@ -1123,7 +1144,8 @@ class _Tracker:
         self.fb_max = np.zeros(pts.shape[0], np.float32)
         measured = np.ones(pts.shape[0], bool)
         self._start_segment(t, gray, pts.astype(np.float64), measured, "detected")
-        self.lmk[-1] = self.ref_lmk
+        self.lmk[-1] = None if face is None else face.landmarks
+        self.anc[-1] = self.ref_lmk
         return True
 
     def _start_segment(self, t, gray, pts, measured, how: str, info=None) -> None:
@@ -1173,6 +1195,7 @@ class _Tracker:
         pts, measured, fb, info, rp, face = cand
         self.rp = rp
         self.lmk[t] = None if face is None else face.landmarks
+        self.anc[t] = None if face is None else face.anchors
         self.fb_max = np.maximum(self.fb_max, np.where(measured, fb, 0))
         self._start_segment(t, gray, pts, measured, how, info)
 
@@ -1227,6 +1250,7 @@ class _Tracker:
         self.pos.append(None)
         self.val.append(None)
         self.lmk.append(None)
+        self.anc.append(None)
         jump = self._is_jump(gray)
         if self.ref_pts is None:
             self._establish(t, frame, gray)
@@ -1290,6 +1314,7 @@ class _Tracker:
                 return None
             face = self._face(t, frame)
             self.lmk[t] = None if face is None else face.landmarks
+            self.anc[t] = None if face is None else face.anchors
             return face
 
         sim = self._prior(seg.anchor_pts, fwd, accept)
@@ -1327,16 +1352,27 @@ class _Tracker:
             stale = kept[seg.disagree[kept] % _RENEW_AFTER == 0]
             seg.renew(t, gray, stale, cur[stale])
             self.renewed += int(stale.size)
+        # 2b. drift check against the facial landmarks (every _DRIFT_EVERY frames, and on
+        #     every frame that needs a prior anyway): a measured point farther than
+        #     _DRIFT_LIMIT face sizes from where the landmark map puts it has locked on to
+        #     something else; it is filled and must be taken back like any filled point
+        if self.backend is not None and self.anc[seg.anchor_frame] is not None:
+            if seg.n % _DRIFT_EVERY == 0 or not prev_ok.all() or not accept.all():
+                face = face_now()
+                if face is not None:
+                    every = np.arange(n)
+                    prior_all, _ = self._prior_positions(seg, sim, face, every)
+                    off = np.linalg.norm(cur - prior_all, axis=1)
+                    drift = accept & (off > _DRIFT_LIMIT * rp["face_size"])
+                    accept[drift] = False
+                    self.fails["drift"] += int(drift.sum())
         # 3. re-validation of the points that were filled, from their position predicted by
         #    their measured neighbours: LK of the point's anchor (else its recent) template
         #    converges within half a window, forward-backward consistent and matching (NCC
         #    with a margin); or the chain agrees with the prediction a few frames in a row
         cand = np.flatnonzero(~prev_ok)
         if cand.size:
-            prior, jac = self._prior_positions(seg, sim, face_now(), cand)
-            pred = _mesh.predict_from_neighbours(
-                cand, seg.anchor_pts, cur, accept, self.hoods, prior, jac
-            ).astype(np.float32)
+            pred = self._predict(seg, sim, face_now(), cand, cur, accept).astype(np.float32)
             cur[cand] = pred
             back_in = np.zeros(cand.size, bool)
             for recent in (False, True):
@@ -1387,10 +1423,7 @@ class _Tracker:
         filled = np.flatnonzero(~accept)
         if filled.size:
             sim2 = self._prior(seg.anchor_pts, cur, accept)
-            prior2, jac2 = self._prior_positions(seg, sim2, face_now(), filled)
-            fill = _mesh.predict_from_neighbours(
-                filled, seg.anchor_pts, cur, accept, self.hoods, prior2, jac2
-            )
+            fill = self._predict(seg, sim2, face_now(), filled, cur, accept)
             # a filled point keeps following the texture it sits on when the chain agrees
             cur[filled] = fill.astype(np.float32)
         fbv = np.where(accept & np.isfinite(fb), fb, 0.0).astype(np.float32)
@@ -1404,12 +1437,29 @@ class _Tracker:
             seg.start = int(t)
             self.events.append({"frame": int(t), "event": "cut", "measured": int(accept.sum())})
 
+    def _predict(self, seg: _Segment, sim, face: _Face | None, idx, cur, measured):
+        """Positions of the points ``idx`` predicted from the measured points ``measured``.
+
+        With the frame's landmarks: the landmark map corrected by the measured neighbours'
+        residuals (it follows the lips apart); else a local affine map of the measured
+        neighbours, regularised towards the frame's similarity.
+        """
+        lm_ok = face is not None and face.anchors is not None
+        if lm_ok and self.anc[seg.anchor_frame] is not None:
+            every = np.arange(seg.anchor_pts.shape[0])
+            prior, _jac = self._prior_positions(seg, sim, face, every)
+            return _mesh.predict_by_residual(idx, seg.anchor_pts, cur, measured, self.hoods, prior)
+        prior, jac = self._prior_positions(seg, sim, face, idx)
+        return _mesh.predict_from_neighbours(
+            idx, seg.anchor_pts, cur, measured, self.hoods, prior, jac
+        )
+
     def _prior_positions(self, seg: _Segment, sim, face: _Face | None, idx):
         """Prior positions (k, 2) and Jacobians (k, 2, 2) of the points ``idx`` in this frame:
         the piecewise-affine map of the landmarks from the anchor frame (when both frames have
         landmarks), else the frame's global similarity."""
-        tmpl_lmk = self.lmk[seg.anchor_frame]
-        if face is not None and face.landmarks is not None and tmpl_lmk is not None:
+        tmpl_lmk = self.anc[seg.anchor_frame]
+        if face is not None and face.anchors is not None and tmpl_lmk is not None:
             if seg.lmk_map is None:
                 # the anchor's triangulation and each point's triangle are fixed per segment
                 m0 = self.backend.piecewise_affine_map(tmpl_lmk, tmpl_lmk)
@@ -1419,7 +1469,7 @@ class _Tracker:
                 )
                 seg.lmk_map = (m0.triangles, tri, np.linalg.inv(src))
             triangles, tri, inv_src = seg.lmk_map
-            aff = np.einsum("kij,kjd->kdi", inv_src, face.landmarks[triangles])  # (k, 2, 3)
+            aff = np.einsum("kij,kjd->kdi", inv_src, face.anchors[triangles])  # (k, 2, 3)
             a = aff[tri[idx]]
             pos = np.einsum("mij,mj->mi", a[:, :, :2], seg.anchor_pts[idx]) + a[:, :, 2]
             return pos, a[:, :, :2]
