@@ -26,14 +26,11 @@ split:
   kind: clips
 
 model:
+  # the package defaults: orders by leave-clips-out cross-validation, automatic horizon (at
+  # most 0.2 s), shape coordinates by the variance rule capped at max_shape_components
   n_det: null
   n_stoch: null
-  horizon: 5
-  # Declared protocol: 16 shape coordinates (65 % of the training shape variance; GRID's small
-  # MPEG-1 faces spread the rest over hundreds of noise directions: the 99 % default keeps 204
-  # of 400, which the identification cannot fit in the runtime budget).
-  shape_components: 16
-  shape_variance: 0.99
+  horizon: null
   seed: 0
 
 synthesis:
@@ -48,11 +45,12 @@ evaluate:
   filmstrip_frames: 6
 
 sweep:
-  # chosen on every 5th training clip (40 validation clips), never on the 40 test clips
-  n_det: [2, 4]
-  n_stoch: [0, 8]
+  # speech features and input dimension at the automatic (cross-validated) orders, chosen on
+  # every 5th training clip (40 validation clips), never on the 40 test clips
+  n_det: [null]
+  n_stoch: [null]
   u_dim: [4, 16]
-  features: [periodogram, mfcc]
+  features: [periodogram, logmel, mfcc]
   samples: 5
   criterion: full_energy_score
   validation_fraction: 0.2

@@ -30,14 +30,11 @@ split:
   train_fraction: 0.5
 
 model:
+  # the package defaults: orders by leave-out cross-validation, automatic horizon (at most
+  # 0.2 s), shape coordinates by the variance rule capped at max_shape_components
   n_det: null
   n_stoch: null
-  # Declared protocol for the real recordings: 8 shape coordinates (80-88 % of the training
-  # shape variance of the two 20-s videos; the 99 % default keeps about 70, more than 250
-  # training frames can identify) and a horizon of 5 frames (0.2 s).
-  horizon: 5
-  shape_components: 8
-  shape_variance: 0.99
+  horizon: null
   seed: 0
 
 synthesis:
@@ -53,9 +50,10 @@ evaluate:
   filmstrip_frames: 6
 
 sweep:
-  # chosen on the last 20 % of the training half (validation), never on the test half
-  n_det: [2, 4, 8]
-  n_stoch: [0, 4]
+  # chosen on the last 20 % of the training half (validation), never on the test half;
+  # null = the automatic (cross-validated) order
+  n_det: [null, 2, 8]
+  n_stoch: [null, 4]
   u_dim: [4, 16]
   features: [periodogram, logmel, mfcc]
   samples: 5

@@ -671,3 +671,50 @@ def test_summarize_writes_intervals_claims_and_html(tmp_path, rng):
     c = pd.read_csv(claims, sep="\t").set_index("id")
     assert bool(c.loc["full_beats_gaussian_energy_score", "holds"])
     assert "reference" in html.read_text() or "full wins" in html.read_text()
+
+
+def test_frames_after_the_end_of_the_sound_are_not_scored():
+    from facedyn.media import Audio
+    from facedyn.split import audio_frames
+
+    # the kitchen video: 20.039 s of sound under 502 frames at 25 fps (20.08 s)
+    sound = Audio(np.zeros(int(20.039 * 44100), np.float32), 44100)
+    assert audio_frames(sound, 25.0, 502) == 501
+    assert audio_frames(sound, 25.0, 400) == 400
+    exact = Audio(np.zeros(44100 * 2, np.float32), 44100)
+    assert audio_frames(exact, 25.0, 51) == 51  # up to one frame period short is accepted
+
+
+def test_sweep_summary_chooses_on_validation_and_reports_features(tmp_path):
+    import json
+
+    from facedyn.stages import sweep_summary
+
+    points = []
+    for k, (feat, u, val, test) in enumerate(
+        [("periodogram", 4, 3.0, 2.0), ("mfcc", 4, 2.5, 2.9), ("mfcc", 16, 2.7, 1.0)]
+    ):
+        p = tmp_path / f"p{k}.json"
+        p.write_text(
+            json.dumps(
+                {
+                    "n_det": None,
+                    "n_stoch": None,
+                    "u_dim": u,
+                    "features": feat,
+                    "val_full_energy_score": val,
+                    "test_full_energy_score": test,
+                    "val_deterministic_rmse_px": 1.0,
+                }
+            )
+        )
+        points.append(p)
+    model = tmp_path / "model.json"
+    model.write_text('{"n_det": 3, "n_stoch": 15}')
+    chosen = tmp_path / "chosen.json"
+    sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    doc = json.loads(chosen.read_text())
+    # the lowest validation score wins, not the lowest test score
+    assert (doc["chosen"]["features"], doc["chosen"]["u_dim"]) == ("mfcc", 4)
+    assert doc["best_per_features"]["periodogram"]["val_full_energy_score"] == 3.0
+    assert (tmp_path / "h.png").stat().st_size > 0

@@ -58,7 +58,7 @@ def training_set(clips: list, model):
     for k, a, b in seqs:
         c = clips[int(k)]
         if int(k) not in cache:
-            n = c.tracks.points.shape[0]
+            n = max(int(s[2]) for s in seqs if int(s[0]) == int(k))  # as the model's features
             cache[int(k)] = (
                 synth.speech_input(c.audio, n_frames=n),
                 c.tracks.points[:, model_columns(c.tracks, model)].astype(np.float64),
@@ -154,9 +154,11 @@ def test_part(
     """The :class:`facedyn.protocol.TestPart` of one test clip and its frame range."""
     from facedyn.media import read_audio
     from facedyn.protocol import TestPart, half_split_units
-    from facedyn.split import SplitParams, split_audio
+    from facedyn.split import SplitParams, audio_frames, split_audio
 
+    sound_all = read_audio(sound)
     a, b = test_range(tracks, split)
+    b = max(a + 1, audio_frames(sound_all, model.fps, b))  # frames the sound covers
     cols = model_columns(tracks, model)
     pts = tracks.points[a:b][:, cols].astype(np.float64)
     inside = tracks.in_segment[a:b]
@@ -169,7 +171,7 @@ def test_part(
     part = TestPart(
         points=pts,
         mask=mask,
-        audio=split_audio(read_audio(sound), model.fps, a, b),
+        audio=split_audio(sound_all, model.fps, a, b),
         units=units,
         landmark_opening=opening,
         lips=lips_of(tracks, model),

@@ -907,6 +907,16 @@ def plot_metrics_bars(
         _save(fig, path)
 
 
+def _grid_axis(table: Any, col: str) -> tuple[NDArray[np.float64], list[str] | None]:
+    """A grid column as positions: numbers as they are, text as sorted categories."""
+    import pandas as pd
+
+    if pd.api.types.is_numeric_dtype(table[col]):
+        return _numeric(table, col, "table"), None
+    cats = sorted({str(v) for v in table[col]})
+    return np.asarray([cats.index(str(v)) for v in table[col]], np.float64), cats
+
+
 def plot_sweep_heatmap(
     table: Any,
     path: PathLike,
@@ -926,7 +936,8 @@ def plot_sweep_heatmap(
     path : str or os.PathLike
         Output figure (format from the suffix).
     x, y : str, default "n_det", "n_stoch"
-        Grid columns for the horizontal and vertical axes.
+        Grid columns for the horizontal and vertical axes (numbers, or text such as the
+        speech features, shown as sorted categories).
     value : str, default "rmse_px"
         Metric shown as colour and printed in every cell (grid points without a row are grey).
     chosen : (x, y) tuple, or dict of facet value to (x, y), optional
@@ -954,8 +965,8 @@ def plot_sweep_heatmap(
     if len(set(cols)) != len(cols):
         raise InvalidSignalError(f"x, y, value and facet must be distinct columns, got {cols}.")
     _check_table(table, cols, "table")
-    X = _numeric(table, x, "table")
-    Y = _numeric(table, y, "table")
+    X, x_cats = _grid_axis(table, x)
+    Y, y_cats = _grid_axis(table, y)
     V = _numeric(table, value, "table")
     _finite(X, f"column {x!r}")
     _finite(Y, f"column {y!r}")
@@ -984,7 +995,9 @@ def plot_sweep_heatmap(
     def fmt(v: float) -> str:
         return f"{v:.3g}" if np.isfinite(v) else "-"
 
-    def tick(v: float) -> str:
+    def tick(v: float, cats: list[str] | None = None) -> str:
+        if cats is not None:
+            return cats[int(v)]
         return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
     n = len(facets)
@@ -1029,8 +1042,8 @@ def plot_sweep_heatmap(
                     color="black" if lum > 0.5 else "white",
                     fontweight="bold" if best == (i, j) else "normal",
                 )
-            ax.set_xticks(np.arange(xs.size), [tick(v) for v in xs])
-            ax.set_yticks(np.arange(ys.size), [tick(v) for v in ys])
+            ax.set_xticks(np.arange(xs.size), [tick(v, x_cats) for v in xs])
+            ax.set_yticks(np.arange(ys.size), [tick(v, y_cats) for v in ys])
             ax.set_xlabel(_label(x))
             ax.set_ylabel(_label(y))
             for side in ("top", "right"):
@@ -1044,7 +1057,8 @@ def plot_sweep_heatmap(
             pick = chosen.get(fv) if isinstance(chosen, Mapping) else chosen
             if pick is not None:
                 try:
-                    cx, cy = float(pick[0]), float(pick[1])
+                    cx = float(x_cats.index(str(pick[0])) if x_cats else pick[0])
+                    cy = float(y_cats.index(str(pick[1])) if y_cats else pick[1])
                 except (TypeError, ValueError, IndexError) as exc:
                     raise InvalidSignalError(
                         f"chosen={pick!r} must be an ({x}, {y}) pair of numbers."

@@ -14,7 +14,14 @@ from typing import Any
 
 from facedyn.errors import ConfigError
 
-__all__ = ["SplitParams", "held_out_range", "split_audio", "split_frames", "train_range"]
+__all__ = [
+    "SplitParams",
+    "audio_frames",
+    "held_out_range",
+    "split_audio",
+    "split_frames",
+    "train_range",
+]
 
 
 @dataclass(frozen=True)
@@ -95,3 +102,18 @@ def split_audio(audio, fps: float, start: int, stop: int | None):
     a = round(start / fps * audio.rate)
     b = None if stop is None else round(stop / fps * audio.rate)
     return Audio(audio.samples[a:b], audio.rate)
+
+
+def audio_frames(audio, fps: float, n_frames: int) -> int:
+    """How many of a clip's first ``n_frames`` video frames its sound covers.
+
+    The speech features accept a sound up to one frame period shorter than the frames
+    (:func:`facedyn.audio.frame_periodograms`); a recording whose sound stops a little earlier
+    (the kitchen video: 20.039 s of sound under 502 frames, 20.08 s) keeps its frames up to
+    there, and the frames after it have no speech to be driven by.
+    """
+    import math
+
+    samples = audio.samples.shape[0] if hasattr(audio, "samples") else len(audio)
+    covered = math.floor((samples / float(audio.rate) + 1.0 / fps) * fps + 1e-9)
+    return int(max(0, min(int(n_frames), covered)))

@@ -496,9 +496,10 @@ def evaluate_clip(
     else:
         clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
         train = training_set(clips, model)
+    test_tr = load_tracks(test_tracks)
     part, (a, b), source = test_part(
         model,
-        load_tracks(test_tracks),
+        test_tr,
         test_sound,
         split,
         video=video,
@@ -509,6 +510,7 @@ def evaluate_clip(
     ev = evaluate_split(model, train, part, ep, seed=seed, baselines=fitted)
     meta = dict(ev.meta)
     meta["test_frames"] = [int(a), int(b)]
+    meta["excluded"] = dict(meta["excluded"], frames_without_sound=int(test_tr.n_frames - b))
     meta["landmark_truth"] = source
     if truth is not None:
         from facedyn.demo import load_truth
@@ -676,21 +678,22 @@ def speech_figure(
 ) -> None:
     """The speech input of one clip as the fitted model sees it (waveform, periodogram, u(t)).
 
-    The periodogram uses the model's window and lead and u(t) is its projection on the
-    model's own basis (fitted on every training clip), so the figure shows the u(t) the model
-    was identified from and is driven by. The clip's training frames (by ``split`` and
-    ``role``) are shaded.
+    The periodogram uses the model's window and lead and u(t) is the projection of the
+    model's speech features (the periodogram, or its log-mel or MFCC features) on its own
+    basis (fitted on every training clip), so the figure shows the u(t) the model was
+    identified from and is driven by. The clip's training frames (by ``split`` and ``role``)
+    are shaded; frames after the end of the sound are left out.
     """
     from facedyn import plots
-    from facedyn.audio import AudioFeatures, frame_periodograms
+    from facedyn.audio import AudioFeatures, frame_features, frame_periodograms
     from facedyn.media import read_audio
-    from facedyn.split import SplitParams, split_frames
+    from facedyn.split import SplitParams, audio_frames, split_frames
     from facedyn.synthesis import load_face_model
     from facedyn.tracking import load_tracks
 
     model = load_face_model(model_path)
-    n = load_tracks(tracks).points.shape[0]
     audio = read_audio(sound)
+    n = audio_frames(audio, model.fps, load_tracks(tracks).points.shape[0])
     ap = model.audio_params
     P = frame_periodograms(
         audio.samples,
@@ -705,9 +708,14 @@ def speech_figure(
     sp = SplitParams.from_config(split)
     train, _ = split_frames(n, sp.kind, role, sp.train_fraction)
     basis = model.audio_basis
+    F = (
+        P
+        if ap.features == "periodogram"
+        else frame_features(audio.samples, audio.rate, model.fps, n, ap, model.lead_ms)
+    )
     feats = AudioFeatures(
         periodogram=P,
-        u=basis.transform(P),
+        u=basis.transform(F),
         basis=basis,
         explained_variance_ratio=basis.explained_variance_ratio_.copy(),
         lead_ms=float(model.lead_ms),
@@ -977,8 +985,8 @@ def sweep_point(
     test_sounds: list[PathLike],
     out: PathLike,
     *,
-    n_det: int,
-    n_stoch: int,
+    n_det: int | None,
+    n_stoch: int | None,
     u_dim: int,
     features: str = "periodogram",
     audio_params: Mapping[str, Any] | None = None,
@@ -990,7 +998,8 @@ def sweep_point(
 ) -> dict[str, Any]:
     """Fit one grid point on the training data less a validation part; score both parts.
 
-    The model (fixed orders, ``u_dim`` and speech ``features``; no textures) is fitted on the
+    The model (fixed orders, or None: the automatic ones; ``u_dim`` and speech ``features``;
+    no textures) is fitted on the
     training frames less the validation part (:func:`_validation_split`), scored there
     (``val_*``: what the sweep chooses on) and on the test clips (``test_*``: reported, never
     chosen on). A grid point the data cannot support (orders too large) is an honest
@@ -1031,6 +1040,8 @@ def sweep_point(
             bar.update()
     result = {
         **point,
+        "n_det_fitted": int(model.system.n_det_),
+        "n_stoch_fitted": int(model.system.n_stoch_),
         "n_fit_frames": int(train.n_frames),
         "n_validation_parts": len(tables["val_"]),
         "shape_components": int(model.shape.n_components_),
@@ -1075,7 +1086,7 @@ def sweep_summary(
     table = pd.DataFrame(rows)
     if "features" not in table:
         table["features"] = "periodogram"
-    table = table.sort_values(["features", "u_dim", "n_det", "n_stoch"])
+    table = table.sort_values(["features", "u_dim", "n_det", "n_stoch"], na_position="first")
     with atomic_path(out) as tmp:
         table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
     key, sense = SWEEP_CRITERIA[criterion]
@@ -1103,6 +1114,21 @@ def sweep_summary(
         write_json(chosen, doc)
     shown = valid if not valid.empty else table
     value = key if key in shown else "val_deterministic_rmse_px"
+    if shown[["n_det", "n_stoch"]].isna().any().any():
+        # automatic orders: one cell per speech feature set and input dimension
+        orders = [
+            f"n_det {'auto' if pd.isna(a) else int(a)}, n_stoch {'auto' if pd.isna(b) else int(b)}"
+            for a, b in zip(shown["n_det"], shown["n_stoch"], strict=True)
+        ]
+        plots.plot_sweep_heatmap(
+            shown.assign(orders=orders),
+            heatmap,
+            x="u_dim",
+            y="features",
+            value=value,
+            facet="orders",
+        )
+        return
     labels = [f"{f}, u={u}" for f, u in zip(shown["features"], shown["u_dim"], strict=True)]
     facets = shown.assign(facet=labels)
     auto_pt = (int(auto["n_det"]), int(auto["n_stoch"]))

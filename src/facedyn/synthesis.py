@@ -548,8 +548,10 @@ def fit_face_model(
     for q in progress_iter(seqs, "speech features", unit="sequence", enabled=progress):
         c = clips[q.clip]
         if q.clip not in periodograms:
+            # the frames this clip trains on (a sound a little shorter than the video is fine)
+            n = max(r.stop for r in seqs if r.clip == q.clip)
             periodograms[q.clip] = frame_features(
-                c.audio.samples, c.audio.rate, fps, c.tracks.points.shape[0], audio_params, lead
+                c.audio.samples, c.audio.rate, fps, n, audio_params, lead
             )
         Ps.append(periodograms[q.clip][q.start : q.stop])
     basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))

@@ -2,7 +2,12 @@
 # training data less a validation part and scored there (what it chooses on) and on the test
 # clips (reported only).
 SWEEP_FEATURES = SWEEP["features"] or [config["audio"]["features"]]
-SWEEP_GRID = [(f, nd, ns, u) for f in SWEEP_FEATURES for (nd, ns, u) in SWEEP_POINTS]
+# an order of None is the automatic (cross-validated) one: "auto" in the path
+SWEEP_GRID = [
+    (f, "auto" if nd is None else nd, "auto" if ns is None else ns, u)
+    for f in SWEEP_FEATURES
+    for (nd, ns, u) in SWEEP_POINTS
+]
 
 
 rule sweep_point:
@@ -14,6 +19,8 @@ rule sweep_point:
         metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
     wildcard_constraints:
         features="periodogram|logmel|mfcc",
+        nd=r"\d+|auto",
+        ns=r"\d+|auto",
     params:
         audio=config["audio"],
         model=config["model"],

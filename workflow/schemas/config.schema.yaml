@@ -406,13 +406,13 @@ properties:
     properties:
       n_det:
         type: array
-        items: {type: integer, minimum: 0, maximum: 40}
-        description: Deterministic orders to try.
+        items: {type: [integer, "null"], minimum: 0, maximum: 40}
+        description: Deterministic orders to try; null = the automatic (cross-validated) order.
         default: []
       n_stoch:
         type: array
-        items: {type: integer, minimum: 0, maximum: 40}
-        description: Stochastic orders to try.
+        items: {type: [integer, "null"], minimum: 0, maximum: 40}
+        description: Stochastic orders to try; null = the automatic (cross-validated) order.
         default: []
       u_dim:
         type: array
