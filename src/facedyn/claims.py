@@ -81,6 +81,13 @@ def _better(u: _Units, metric: str, a: str, b: str) -> tuple[bool, str]:
     return bool(math.isfinite(d.low) and d.low > 0), text
 
 
+def _point_better(u: _Units, metric: str, a: str, b: str) -> bool:
+    """Is ``a``'s mean loss on ``metric`` below ``b``'s, over the units where both are defined."""
+    la, lb = loss(metric, u.get(a, metric)), loss(metric, u.get(b, metric))
+    ok = np.isfinite(la) & np.isfinite(lb)
+    return bool(ok.any() and la[ok].mean() < lb[ok].mean())
+
+
 def paper_claims(
     units: pd.DataFrame,
     model_summary: Mapping[str, Any],
@@ -192,14 +199,10 @@ def paper_claims(
                 "point estimate >= 0.75 (interval shown)",
             )
     if u.has("deterministic", "lagged_ridge"):
-        texts, point_ok = [], True
-        for metric in ("rmse_px", "aperture_corr"):
-            _, text = _better(u, metric, "deterministic", "lagged_ridge")
-            a = loss(metric, u.get("deterministic", metric))
-            b = loss(metric, u.get("lagged_ridge", metric))
-            ok = np.isfinite(a) & np.isfinite(b)
-            point_ok &= bool(ok.any() and a[ok].mean() < b[ok].mean())
-            texts.append(text)
+        pair = ("deterministic", "lagged_ridge")
+        metrics = ("rmse_px", "aperture_corr")
+        texts = [_better(u, metric, *pair)[1] for metric in metrics]
+        point_ok = all(_point_better(u, metric, *pair) for metric in metrics)
         add(
             "goal_deterministic_beats_lagged_ridge",
             "goal",
@@ -208,30 +211,31 @@ def paper_claims(
             "; ".join(texts),
             "point estimates better on both (intervals shown)",
         )
-    for other in ("deterministic", "gaussian"):
+    goals = [
+        (
+            f"goal_full_energy_below_{other}",
+            "energy_score",
+            other,
+            f"The full model's energy score is below the {other} model's.",
+        )
+        for other in ("deterministic", "gaussian")
+    ] + [
+        (
+            f"goal_full_closer_than_gaussian_{metric}",
+            metric,
+            "gaussian",
+            f"The full model's {metric} is closer to the truth than the Gaussian model's.",
+        )
+        for metric in ("lsd_aperture_db", "lsd_velocity_db", "kurtosis_gap")
+    ]
+    for id_, metric, other, statement in goals:
         if u.has("full", other):
-            _, text = _better(u, "energy_score", "full", other)
-            a, b = u.get("full", "energy_score"), u.get(other, "energy_score")
-            ok = np.isfinite(a) & np.isfinite(b)
             add(
-                f"goal_full_energy_below_{other}",
+                id_,
                 "goal",
-                f"The full model's energy score is below the {other} model's.",
-                bool(ok.any() and a[ok].mean() < b[ok].mean()),
-                text,
-                "point estimate lower (interval shown)",
-            )
-    if u.has("full", "gaussian"):
-        for metric in ("lsd_aperture_db", "lsd_velocity_db", "kurtosis_gap"):
-            _, text = _better(u, metric, "full", "gaussian")
-            a, b = u.get("full", metric), u.get("gaussian", metric)
-            ok = np.isfinite(a) & np.isfinite(b)
-            add(
-                f"goal_full_closer_than_gaussian_{metric}",
-                "goal",
-                f"The full model's {metric} is closer to the truth than the Gaussian model's.",
-                bool(ok.any() and a[ok].mean() < b[ok].mean()),
-                text,
+                statement,
+                _point_better(u, metric, "full", other),
+                _better(u, metric, "full", other)[1],
                 "point estimate lower (interval shown)",
             )
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))

@@ -356,16 +356,29 @@ class _Context:
     fps: float
     seed: int
     lips: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
+    nperseg: int = 32
 
-    @property
-    def aperture_idx(self) -> NDArray[np.intp]:
-        """The points the aperture is made of."""
-        return self.mouth_idx if self.lips is None else np.concatenate(self.lips)
-
-    def aperture(self, points: NDArray) -> NDArray[np.float64]:
+    def aperture_frames(self, mask: NDArray) -> NDArray[np.bool_]:
+        """Frames whose truth aperture is defined: at least half of each lip's points
+        measured (every mouth point without lip points)."""
         if self.lips is None:
-            return lip_aperture(points, self.mouth_idx)
-        return lip_aperture(points, upper_idx=self.lips[0], lower_idx=self.lips[1])
+            return aperture_frames(mask, self.mouth_idx)
+        up, lo = (mask[:, i].mean(axis=1) for i in self.lips)
+        return (up >= 0.5) & (lo >= 0.5)
+
+    def aperture(self, points: NDArray, mask: NDArray) -> NDArray[np.float64]:
+        """Aperture per frame (T,), from the lip points the truth measured on that frame
+        (the same subset for truth and synthesis), NaN where undefined."""
+        ok = self.aperture_frames(mask)
+        if self.lips is None:
+            ap = lip_aperture(points, self.mouth_idx)
+        else:
+            y = points[:, :, 1]
+            up, lo = self.lips
+            mu, ml = mask[:, up].astype(float), mask[:, lo].astype(float)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ap = (y[:, lo] * ml).sum(1) / ml.sum(1) - (y[:, up] * mu).sum(1) / mu.sum(1)
+        return np.where(ok, ap, np.nan)
 
 
 def _aperture_spectrum(
@@ -398,10 +411,10 @@ def _score_unit(
 ) -> tuple[list[dict[str, float]], dict[str, list[str]], dict[str, Any]]:
     """Every column of every method on one stretch of test frames."""
     T = truth.shape[0]
-    nperseg = scores.welch_length(ctx.fps, T)
+    nperseg = ctx.nperseg
     filled = np.where(mask[:, :, None], np.nan_to_num(truth), 0.0)
-    ap_ok = aperture_frames(mask, ctx.aperture_idx)
-    ap_truth = np.where(ap_ok, ctx.aperture(filled), np.nan)
+    ap_ok = ctx.aperture_frames(mask)
+    ap_truth = ctx.aperture(filled, mask)
     f_ap, psd_ap_truth = _aperture_spectrum(np.nan_to_num(ap_truth), ap_ok, ctx.fps, nperseg)
     f_v, psd_v_truth = _velocity_spectrum(filled[None], mask, ctx.fps, nperseg)
     k_truth = increment_kurtosis(filled, mask) if T >= 3 else math.nan
@@ -409,6 +422,7 @@ def _score_unit(
     rows, undefined = [], {}
     details: dict[str, Any] = {"freqs": f_ap, "aperture": {}, "velocity": {}, "pit": {}}
     scored_frames = int(mask.any(axis=1).sum())
+    every = np.ones_like(mask)
     for name, smp in samples.items():
         notes: list[str] = []
         S = smp.shape[0]
@@ -435,14 +449,15 @@ def _score_unit(
             per["velocity_error_px"].append(
                 velocity_error(filled, s, mask) if T >= 2 and step_mask(mask).any() else math.nan
             )
-            ap = ctx.aperture(s)
+            ap = ctx.aperture(s, mask)
             aps.append(ap)
             per["aperture_corr"].append(series_correlation(ap_truth, ap))
             per["aperture_corr_landmarks"].append(
                 series_correlation(lm_open, ap) if lm_open is not None else math.nan
             )
             per["increment_kurtosis"].append(increment_kurtosis(s, mask) if T >= 3 else math.nan)
-            series = ap_truth if name == "truth" else ap
+            # the synthesized motion has every point on every frame
+            series = ap_truth if name == "truth" else ctx.aperture(s, every)
             try:
                 if not np.all(np.isfinite(series)):
                     raise InvalidSignalError("aperture undefined on some frames")
@@ -471,7 +486,9 @@ def _score_unit(
             details["pit"][name] = counts
         else:
             out["pit_deviation"] = math.nan
-        _, psd_ap = _aperture_spectrum(np.stack(aps)[:, :, None], ap_ok, ctx.fps, nperseg)
+        _, psd_ap = _aperture_spectrum(
+            np.nan_to_num(np.stack(aps))[:, :, None], ap_ok, ctx.fps, nperseg
+        )
         _, psd_v = _velocity_spectrum(smp, mask, ctx.fps, nperseg)
         out["lsd_aperture_db"] = scores.log_spectral_distance(psd_ap_truth, psd_ap)
         out["lsd_velocity_db"] = scores.log_spectral_distance(psd_v_truth, psd_v)
@@ -654,7 +671,11 @@ def evaluate_split(
     lips = None
     if test.lips is not None:
         lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
-    ctx = _Context(mouth_idx, vs_idx, width, env, fps, int(seed), lips)
+    # one Welch segment length for the whole part and every unit, so their spectra compare
+    shortest = min([b - a for a, b in test.units] or [T])
+    ctx = _Context(
+        mouth_idx, vs_idx, width, env, fps, int(seed), lips, scores.welch_length(fps, shortest)
+    )
 
     shape = model.shape
     test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)

@@ -1,0 +1,135 @@
+"""README tables from a workflow run: every method against the paper's model, the claims.
+
+Reads ``results/{dataset}/metrics.tsv`` (the paired-bootstrap comparisons),
+``results/{dataset}/claims.tsv``, ``results/{dataset}/baselines.json``, ``model.json`` and,
+when the sweep ran, ``sweep/chosen.json``, and prints Markdown.
+
+    .venv/bin/python bench/eval_tables.py --dataset grid_s1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+
+#: Table columns: (metric, header); every cell is "value [95 % interval]".
+COLUMNS = (
+    ("rmse_px", "RMSE (px)"),
+    ("energy_score", "energy score"),
+    ("variogram_score", "variogram score"),
+    ("coverage_90", "90 % coverage"),
+    ("aperture_corr", "aperture corr."),
+    ("aperture_corr_landmarks", "aperture corr. (landmarks)"),
+    ("lsd_aperture_db", "LSD aperture (dB)"),
+    ("lsd_velocity_db", "LSD velocity (dB)"),
+    ("w1_velocity_px", "W1 velocity (px/frame)"),
+    ("kurtosis_gap", "kurtosis gap"),
+)
+ROWS = (
+    "mean_shape",
+    "mean_shape_sampled",
+    "nearest_neighbour",
+    "nearest_neighbour_sampled",
+    "lagged_ridge",
+    "lagged_ridge_sampled",
+    "arx",
+    "arx_sampled",
+    "n4sid_sippy",
+    "n4sid_sippy_sampled",
+    "deterministic",
+    "gaussian",
+    "full",
+)
+
+
+def _f(v: float) -> str:
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+
+
+def cell(r: pd.Series) -> str:
+    if not math.isfinite(r["value"]):
+        return "undefined"
+    text = f"{_f(r['value'])}"
+    if math.isfinite(r["value_low"]):
+        text += f" [{_f(r['value_low'])}, {_f(r['value_high'])}]"
+    if r["method"] != "full" and isinstance(r["reading"], str) and r["reading"]:
+        mark = {"reference better": "▲", "reference worse": "▼", "tie": "="}[r["reading"]]
+        text += f" {mark}"
+    return text
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--results", type=Path, default=Path("results"))
+    args = p.parse_args()
+    root = args.results / args.dataset
+    t = pd.read_csv(root / "metrics.tsv", sep="\t")
+    model = json.loads((root / "model.json").read_text())
+    units = int(t[(t["method"] == "full") & (t["metric"] == "rmse_px")]["units"].iloc[0])
+    clips = int(t[t["method"] == "full"]["test_clips"].iloc[0])
+    print(
+        f"**{args.dataset}**: {clips} test clip(s), {units} bootstrap unit(s); model n_det = "
+        f"{model['n_det']}, n_stoch = {model['n_stoch']}, u_dim = {model['u_dim']}, "
+        f"{model['shape_components']} shape coordinates, horizon {model.get('horizon')}, "
+        f"{model.get('n_train_frames')} training frames.\n"
+    )
+    cols = [c for c, _ in COLUMNS if (t["metric"] == c).any()]
+    print("| method | samples | " + " | ".join(h for c, h in COLUMNS if c in cols) + " |")
+    print("|---|---|" + "---|" * len(cols))
+    samples = {"full": 20, "gaussian": 20}
+    for m in ROWS:
+        sub = t[t["method"] == m].set_index("metric")
+        if sub.empty:
+            continue
+        n = samples.get(m, 20 if m.endswith("_sampled") else 1)
+        name = f"**{m}**" if m in ("deterministic", "full") else m
+        print(f"| {name} | {n} | " + " | ".join(cell(sub.loc[c]) for c in cols) + " |")
+    print(
+        "\nMean over units [95 % paired-bootstrap interval]; against `full`: ▲ full better, "
+        "▼ full worse, = tie (the interval of the difference contains 0)."
+    )
+    claims = pd.read_csv(root / "claims.tsv", sep="\t")
+    print("\n| claim or goal | holds | measured |\n|---|---|---|")
+    for r in claims.itertuples():
+        print(f"| {r.statement} | {'**true**' if r.holds else 'false'} | {r.measured} |")
+    base = root / "baselines.json"
+    if base.is_file():
+        b = json.loads(base.read_text())
+        lr, arx = b["baselines"].get("lagged_ridge", {}), b["baselines"].get("arx", {})
+        print(
+            f"\nBaselines chose (cross-validation on the training data): lagged ridge window "
+            f"+-{lr.get('window')} frames, penalty {_f(lr.get('alpha', math.nan))}; ARX na = "
+            f"{arx.get('na')}, nb = {arx.get('nb')}"
+            + (
+                f"; SIPPY N4SID order {b['baselines']['n4sid_sippy']['order']}, horizon "
+                f"{b['baselines']['n4sid_sippy']['horizon']} (glued sequences)"
+                if "n4sid_sippy" in b["baselines"]
+                else f"; SIPPY skipped: {b['skipped'].get('n4sid_sippy')}"
+            )
+            + "."
+        )
+    chosen = root / "sweep" / "chosen.json"
+    if chosen.is_file():
+        c = json.loads(chosen.read_text())
+
+        def point(r):
+            return (
+                f"{r['features']}, u_dim {r['u_dim']}, n_det {r.get('n_det_fitted', r['n_det'])}"
+                f", n_stoch {r.get('n_stoch_fitted', r['n_stoch'])}: validation "
+                f"{_f(r[c['column']])}, test {_f(r.get(c['column'].replace('val_', 'test_')))}"
+            )
+
+        print(f"\nSweep, chosen on validation by {c['criterion']}: {point(c['chosen'])}.")
+        for f, r in c["best_per_features"].items():
+            print(f"- best {f}: {point(r)}")
+
+
+if __name__ == "__main__":
+    main()
