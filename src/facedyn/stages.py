@@ -386,12 +386,14 @@ def _present_model_points(tracks, model) -> tuple[np.ndarray, np.ndarray]:
 def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str, Any]):
     """Tracks, test frame range and the speech under it of one test clip."""
     from facedyn.media import read_audio
-    from facedyn.split import held_out_range, split_audio
+    from facedyn.split import audio_frames, held_out_range, split_audio
     from facedyn.tracking import load_tracks
 
     tr = load_tracks(tracks_path)
     a, b = held_out_range(tr.points.shape[0], split)
-    return tr, (a, b), split_audio(read_audio(sound), model.fps, a, b)
+    audio = read_audio(sound)
+    b = max(a + 1, audio_frames(audio, model.fps, b))  # frames the sound covers
+    return tr, (a, b), split_audio(audio, model.fps, a, b)
 
 
 def _as_evaluate_params(params: Mapping[str, Any] | None):
