@@ -21,6 +21,17 @@ from facedyn.errors import TrackingError
 PathLike = str | os.PathLike[str]
 
 
+def as_68(points: NDArray | None) -> NDArray[np.float64] | None:
+    """68 landmarks from a stored landmark array: as they are, or the face mesh's vertices
+    of the 68 points (the tracker stores the mesh where the backend has it)."""
+    if points is None:
+        return None
+    from facedyn.landmarks import MESH_TO_68, N_LANDMARKS
+
+    a = np.asarray(points, np.float64)
+    return a if a.shape[-2] == N_LANDMARKS else a[..., MESH_TO_68, :]
+
+
 def model_columns(tracks, model) -> NDArray[np.intp]:
     """Columns of ``tracks`` holding the model's points, in the model's order.
 
@@ -115,7 +126,7 @@ def landmark_opening(
     from facedyn.errors import LandmarkBackendMissingError
 
     inside = tracks.in_segment[a:b]
-    stored = None if tracks.landmarks is None else np.asarray(tracks.landmarks[a:b], float)
+    stored = None if tracks.landmarks is None else as_68(tracks.landmarks[a:b])
     if mode == "off":
         return None, "evaluate.landmarks is off"
     if stored is not None and np.isfinite(stored[inside]).all():
@@ -188,6 +199,6 @@ def lips_of(tracks, model):
     if tracks.reference_landmarks is None:
         return None
     try:
-        return lip_points(model.reference_points, tracks.reference_landmarks)
+        return lip_points(model.reference_points, as_68(tracks.reference_landmarks))
     except InvalidSignalError:
         return None
