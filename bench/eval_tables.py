@@ -126,7 +126,13 @@ def main() -> None:
                 f"{_f(r[c['column']])}, test {_f(r.get(c['column'].replace('val_', 'test_')))}"
             )
 
-        print(f"\nSweep, chosen on validation by {c['criterion']}: {point(c['chosen'])}.")
+        if c["chosen"] is None:
+            errors = "; ".join(f"{n}x {e}" for e, n in c.get("errors", {}).items())
+            print(f"\nSweep: no point could be fitted ({errors}).")
+        else:
+            print(f"\nSweep, chosen on validation by {c['criterion']}: {point(c['chosen'])}.")
+        if c.get("failed_points"):
+            print(f"- {c['failed_points']} point(s) could not be fitted")
         for f, r in c["best_per_features"].items():
             print(f"- best {f}: {point(r)}")
 

@@ -718,3 +718,27 @@ def test_sweep_summary_chooses_on_validation_and_reports_features(tmp_path):
     assert (doc["chosen"]["features"], doc["chosen"]["u_dim"]) == ("mfcc", 4)
     assert doc["best_per_features"]["periodogram"]["val_full_energy_score"] == 3.0
     assert (tmp_path / "h.png").stat().st_size > 0
+
+
+def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
+    """A sweep whose every point failed (too few frames) is reported, not a crash."""
+    import json
+
+    from facedyn.stages import sweep_summary
+
+    err = "DynamicICA needs at least 100 innovation samples for 10 channels, got T=80"
+    points = []
+    for k, nd in enumerate((2, 8)):
+        p = tmp_path / f"p{k}.json"
+        p.write_text(
+            json.dumps({"n_det": nd, "n_stoch": 4, "u_dim": 4, "features": "mfcc", "error": err})
+        )
+        points.append(p)
+    model = tmp_path / "model.json"
+    model.write_text('{"n_det": 2, "n_stoch": 4}')
+    chosen = tmp_path / "chosen.json"
+    sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    doc = json.loads(chosen.read_text())
+    assert doc["chosen"] is None
+    assert doc["failed_points"] == 2 and doc["errors"] == {err: 2}
+    assert (tmp_path / "h.png").stat().st_size > 0

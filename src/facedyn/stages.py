@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,6 +19,8 @@ import numpy as np
 from facedyn._atomic import atomic_path
 
 PathLike = str | os.PathLike[str]
+
+log = logging.getLogger(__name__)
 
 
 def run_logged(log: PathLike, fn, *args: Any, **kwargs: Any) -> Any:
@@ -1094,6 +1097,16 @@ def sweep_summary(
     key, sense = SWEEP_CRITERIA[criterion]
     auto = json.loads(Path(model_summary_path).read_text())
     valid = table.dropna(subset=[key]) if key in table else table.iloc[0:0]
+    failed = table["error"].dropna() if "error" in table else pd.Series(dtype=object)
+    if not failed.empty:
+        # a point that cannot be fitted (e.g. too few validation-training frames for its
+        # shape dimension) is a result of the sweep, not a crash: counted, named, drawn grey
+        log.warning(
+            "sweep: %d of %d points could not be fitted (%s)",
+            failed.size,
+            len(table),
+            "; ".join(f"{n}x: {e}" for e, n in failed.value_counts().items()),
+        )
 
     def best(t):
         if t.empty:
@@ -1112,10 +1125,14 @@ def sweep_summary(
             "chosen": best(valid),
             "best_per_features": {f: best(g) for f, g in valid.groupby("features")},
             "automatic_orders": {"n_det": auto.get("n_det"), "n_stoch": auto.get("n_stoch")},
+            "failed_points": int(failed.size),
+            "errors": {str(e): int(n) for e, n in failed.value_counts().items()},
         }
         write_json(chosen, doc)
     shown = valid if not valid.empty else table
     value = key if key in shown else "val_deterministic_rmse_px"
+    if value not in shown:
+        shown = shown.assign(**{value: np.nan})  # every point failed: an all-grey grid
     if shown[["n_det", "n_stoch"]].isna().any().any():
         # automatic orders: one cell per speech feature set and input dimension
         orders = [
