@@ -401,6 +401,47 @@ def test_paired_bootstrap_intervals_and_readings(rng):
     pd.testing.assert_frame_equal(again.set_index(["method", "metric"]), t)
 
 
+def test_every_evaluation_column_is_compared_or_declared_reported():
+    from facedyn.protocol import COLUMNS
+
+    assert set(ev.SENSE) | set(ev.REPORTED) == set(COLUMNS)
+    assert not set(ev.SENSE) & set(ev.REPORTED)
+
+
+def test_truth_metrics_are_judged_by_their_distance_from_the_truth(rng):
+    """The AV offset has no better direction: the method that reproduces the truth's offset
+    on each unit wins, whether the reference's offset is too large or too small."""
+    import pandas as pd
+
+    n = 30
+    truth = rng.normal(40.0, 20.0, n)
+    for shift in (+60.0, -60.0):
+        units = []
+        for k in range(n):
+            units += [
+                {"unit": k, "method": "truth", "av_offset_ms": truth[k], "av_peak_corr": 0.6},
+                {"unit": k, "method": "close", "av_offset_ms": truth[k] + 5, "av_peak_corr": 0.6},
+                {
+                    "unit": k,
+                    "method": "full",
+                    "av_offset_ms": truth[k] + shift,
+                    "av_peak_corr": 0.9,
+                },
+            ]
+        t = ev.compare_methods(pd.DataFrame(units), n_resamples=500, seed=3)
+        t = t.set_index(["method", "metric"])
+        close = t.loc[("close", "av_offset_ms")]
+        assert close["sense"] == "truth" and close["reading"] == "reference worse"
+        assert close["reference_wins"] == 0.0
+        assert close["diff"] == pytest.approx(5.0 - shift)
+        # a peak correlation above the truth's is not better: 0.9 against the truth's 0.6
+        assert t.loc[("close", "av_peak_corr"), "reading"] == "reference worse"
+    without_truth = pd.DataFrame([u for u in units if u["method"] != "truth"])
+    assert "av_offset_ms" not in set(ev.compare_methods(without_truth, n_resamples=100)["metric"])
+    with pytest.raises(InvalidSignalError, match="distance from the truth"):
+        ev.loss("av_offset_ms", [1.0])
+
+
 def test_bootstrap_interval_covers_the_true_mean(rng):
     hits = 0
     for _ in range(100):

@@ -31,10 +31,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from facedyn.errors import InvalidSignalError
 
-__all__ = ["READINGS", "SENSE", "PairedBootstrap", "compare_methods", "loss"]
+__all__ = ["READINGS", "REPORTED", "SENSE", "TRUTH", "PairedBootstrap", "compare_methods", "loss"]
 
-#: How each compared metric is judged: lower or higher is better, or a target value (coverage:
-#: the distance ``|value - target|`` is compared). Other columns are reported, not compared.
+#: How each compared metric is judged: lower or higher is better, a target value (coverage:
+#: the distance ``|value - target|`` is compared), or ``"truth"``: the distance from the
+#: tracked truth's own value on the same unit (the audio-visual offset and the peak
+#: audio-visual correlation have no better direction of their own; the truth's are what a
+#: synthesis should reproduce, as ``kurtosis_gap`` does for ``increment_kurtosis``). The other
+#: columns of :data:`facedyn.protocol.COLUMNS` are counts (``samples``, ``scored_frames``), the
+#: same quantity in other units (``av_offset_frames``), compared through a gap
+#: (``increment_kurtosis``), or a description of the samples rather than a score
+#: (``diversity_px``: zero for every deterministic method); they are reported, not compared.
 SENSE: dict[str, str | float] = {
     "rmse_px": "lower",
     "rmse_norm": "lower",
@@ -52,18 +59,54 @@ SENSE: dict[str, str | float] = {
     "lsd_velocity_db": "lower",
     "w1_velocity_px": "lower",
     "kurtosis_gap": "lower",
+    "av_offset_ms": "truth",
+    "av_peak_corr": "truth",
 }
+#: The method whose per-unit values the ``"truth"`` metrics are measured from.
+TRUTH = "truth"
+#: Columns of the evaluation that are reported but not compared (see :data:`SENSE`).
+REPORTED = ("samples", "scored_frames", "increment_kurtosis", "av_offset_frames", "diversity_px")
+#: Columns of the table of :func:`compare_methods`.
+_COLUMNS = (
+    "method",
+    "metric",
+    "sense",
+    "units",
+    "value",
+    "value_low",
+    "value_high",
+    "reference_value",
+    "diff",
+    "diff_low",
+    "diff_high",
+    "reference_wins",
+    "reading",
+)
 #: What a comparison with the reference says.
 READINGS = ("reference better", "tie", "reference worse")
 
 
-def loss(metric: str, values: ArrayLike) -> NDArray[np.float64]:
+def loss(metric: str, values: ArrayLike, truth: ArrayLike | None = None) -> NDArray[np.float64]:
     """Values of ``metric`` as a loss (lower is better): ``-v`` for "higher", ``|v - target|``
-    for a target, ``v`` otherwise."""
+    for a target, ``|v - truth|`` for "truth" (``truth``: the truth's values on the same
+    units), ``v`` otherwise.
+
+    Raises
+    ------
+    InvalidSignalError
+        ``metric`` is judged against the truth and ``truth`` is not given.
+    """
     v = np.asarray(values, dtype=np.float64)
     sense = SENSE[metric]
     if sense == "higher":
         return -v
+    if sense == TRUTH:
+        if truth is None:
+            raise InvalidSignalError(
+                f"{metric} is judged by its distance from the truth's value on the same unit; "
+                "pass the truth's values (the 'truth' rows of the units table)."
+            )
+        return np.abs(v - np.asarray(truth, dtype=np.float64))
     if isinstance(sense, float):
         return np.abs(v - sense)
     return v
@@ -175,15 +218,21 @@ def compare_methods(
         ``value_low``, ``value_high`` (its mean over units and interval), ``reference_value``,
         ``diff`` = ``value - reference_value`` over the paired units with ``diff_low``,
         ``diff_high``, ``reference_wins`` (fraction of resamples in which the reference is
-        better; for a target metric "better" is closer to the target) and ``reading``
+        better; for a target metric "better" is closer to the target, for a "truth" metric
+        closer to the truth's value on the same unit) and ``reading``
         (:data:`READINGS`; a difference whose interval contains 0 is a tie). The reference's
         own rows carry its value and interval, no difference.
     """
     if "unit" not in units.columns or "method" not in units.columns:
         raise InvalidSignalError("units needs 'unit' and 'method' columns (one row per pair).")
-    metrics = [m for m in (metrics or SENSE) if m in units.columns]
     keys = list(dict.fromkeys(units["unit"]))
     methods = list(dict.fromkeys(units["method"]))
+    # a metric judged against the truth is compared only where the truth was scored
+    metrics = [
+        m
+        for m in (metrics or SENSE)
+        if m in units.columns and (SENSE[m] != TRUTH or TRUTH in methods)
+    ]
     if reference not in methods:
         raise InvalidSignalError(
             f"the reference method {reference!r} is not in the table (methods: {methods})."
@@ -195,6 +244,9 @@ def compare_methods(
         for metric in metrics:
             v = wide[method][metric].to_numpy(dtype=np.float64, na_value=np.nan)
             r = wide[reference][metric].to_numpy(dtype=np.float64, na_value=np.nan)
+            truth = None
+            if SENSE[metric] == TRUTH:
+                truth = wide[TRUTH][metric].to_numpy(dtype=np.float64, na_value=np.nan)
             val = boot.mean(v)
             ref = boot.mean(r)
             row = {
@@ -214,7 +266,7 @@ def compare_methods(
             }
             if method != reference:
                 d = boot.diff(v, r)
-                lv, lr = loss(metric, v), loss(metric, r)
+                lv, lr = loss(metric, v, truth), loss(metric, r, truth)
                 dl = boot.diff(lv, lr)  # > 0: the reference has the lower loss
                 row.update(diff=d.point, diff_low=d.low, diff_high=d.high)
                 if np.isfinite(dl.draws).any() and math.isfinite(dl.low):
@@ -226,4 +278,4 @@ def compare_methods(
                     else:
                         row["reading"] = READINGS[1]
             rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(_COLUMNS))
