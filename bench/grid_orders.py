@@ -4,11 +4,13 @@ offsets do to the innovations.
 Usage: .venv/bin/python bench/grid_orders.py TRACKS... --audio AUDIO... [--config FILE]
        [--folds 5] [--out bench/results/grid_orders.md]
    or: .venv/bin/python bench/grid_orders.py --clips config/grid_clips.tsv
-       [--results results] [--clips-root ../shared/data/grid/s1] [--config config/grid.yaml]
+       [--results results/grid_s1] [--clips-root ../shared/data/grid/s1]
+       [--config config/grid.yaml]
 
 TRACKS are ``tracks.npz`` files of one speaker tracked with one point set, AUDIO the sound of
 each (a video or a sound file, same order). ``--clips`` reads them from a clip table instead
-(every clip whose ``results/{clip}/tracks.npz`` exists, any role). The audio and model
+(every clip whose ``{results}/clips/{clip}/tracks.npz`` exists, any role; ``--results`` is
+the dataset's folder, ``results/{dataset}``). The audio and model
 parameters are the config's (``audio:`` and ``model:``; orders and horizon as given there,
 ``null`` = automatic), exactly what ``facedyn fit`` uses.
 
@@ -60,7 +62,7 @@ def load_clips(args) -> tuple[list[Path], list[Path]]:
         tracks, audio = [], []
         with open(args.clips) as fh:
             for row in csv.DictReader(fh, delimiter="\t"):
-                t = Path(args.results) / row["clip"] / "tracks.npz"
+                t = Path(args.results) / "clips" / row["clip"] / "tracks.npz"
                 if t.exists():
                     tracks.append(t)
                     audio.append(Path(args.clips_root) / row["video"])
@@ -98,7 +100,7 @@ def main(argv=None):
     ap.add_argument("tracks", nargs="*")
     ap.add_argument("--audio", nargs="*", default=[])
     ap.add_argument("--clips")
-    ap.add_argument("--results", default=str(REPO / "results"))
+    ap.add_argument("--results", default=str(REPO / "results" / "grid_s1"))
     ap.add_argument("--clips-root", default=str(REPO.parent / "shared" / "data" / "grid" / "s1"))
     ap.add_argument("--config", default=str(REPO / "config" / "grid.yaml"))
     ap.add_argument("--folds", type=int, default=5)

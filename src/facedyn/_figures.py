@@ -32,6 +32,7 @@ from facedyn._atomic import atomic_path
 from facedyn.errors import InvalidSignalError, NotFittedError
 
 __all__ = [
+    "plot_dataset_summary",
     "plot_error_field",
     "plot_filmstrip",
     "plot_innovation_histograms",
@@ -82,6 +83,8 @@ _LABELS = {
     "max_px": "max point error (px)",
     "aperture_corr": "mouth-aperture correlation",
     "aperture_rmse_px": "mouth-aperture RMS error (px)",
+    "velocity_error_px": "velocity error (px/frame)",
+    "energy_score": "energy score (px)",
     "n_det": "deterministic order $n_d$",
     "n_stoch": "stochastic order $n_s$",
     "u_dim": "speech inputs $m$",
@@ -1288,4 +1291,86 @@ def plot_score_differences(
         for ax in axes[len(metrics) :]:
             ax.set_axis_off()
         fig.suptitle("Every method against the paper's model (95 % paired-bootstrap intervals)")
+        _save(fig, path)
+
+
+#: Metrics drawn by :func:`plot_dataset_summary` when present (one panel each).
+SUMMARY_METRICS = ("rmse_px", "energy_score", "aperture_corr", "velocity_error_px")
+
+
+def plot_dataset_summary(
+    summary: Any,
+    path: PathLike,
+    metrics: Sequence[str] = SUMMARY_METRICS,
+    across: str = "all",
+) -> None:
+    """Every method on every dataset and over datasets, one panel per metric.
+
+    Parameters
+    ----------
+    summary : pandas.DataFrame
+        :func:`facedyn.summary.across_datasets`: columns ``dataset``, ``method``, ``metric``,
+        ``value``, ``value_low``, ``value_high``; the rows with ``dataset == across`` hold
+        the mean over datasets and its interval.
+    path : str or os.PathLike
+        Output figure (format from the suffix).
+    metrics : sequence of str
+        Metrics to draw, those present in ``summary`` (at least one must be).
+    across : str, default "all"
+        The ``dataset`` value of the rows over datasets.
+
+    Raises
+    ------
+    InvalidSignalError
+        ``summary`` is not a non-empty table with those columns, or holds none of ``metrics``.
+
+    Notes
+    -----
+    Each dataset is a coloured dot with its 95 % bootstrap interval over its test units,
+    side by side per method; the black bar is the mean over datasets with its 95 % t interval
+    over datasets (missing with one dataset). A method whose black bar overlaps the paper's
+    model's (``full``) is not distinguishable from it across speakers.
+    """
+    cols = ("dataset", "method", "metric", "value", "value_low", "value_high")
+    _check_table(summary, cols, "summary")
+    present = list(dict.fromkeys(summary["metric"]))
+    chosen = [m for m in metrics if m in present]
+    if not chosen:
+        raise InvalidSignalError(
+            f"summary holds none of the metrics {list(metrics)}; it has {present}."
+        )
+    table = summary[summary["method"] != "truth"]
+    names = [d for d in dict.fromkeys(table["dataset"]) if d != across]
+    methods = list(dict.fromkeys(table["method"]))
+    n = len(names)
+    width = 0.7
+    offsets = (np.arange(n) - (n - 1) / 2) * (width / max(n, 1)) if n else np.zeros(0)
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(max(4.0, 0.6 * len(methods) + 1.5), 2.4 * len(chosen) + 0.6))
+        axes = fig.subplots(len(chosen), 1, squeeze=False)[:, 0]
+        pos = np.arange(len(methods))
+        for ax, metric in zip(axes, chosen, strict=True):
+            t = table[table["metric"] == metric]
+            for k, name in enumerate(names):
+                g = t[t["dataset"] == name].set_index("method").reindex(methods)
+                v, lo, hi = (_numeric(g, c, "summary") for c in cols[3:])
+                err = np.vstack([v - lo, hi - v])
+                err = np.where(np.isfinite(err), err, 0.0)
+                ax.errorbar(
+                    pos + offsets[k], v, yerr=err, fmt="o", ms=3.5, lw=0.8, capsize=1.5,
+                    color=OKABE_ITO[k % (len(OKABE_ITO) - 1)], label=name,
+                )  # fmt: skip
+            g = t[t["dataset"] == across].set_index("method").reindex(methods)
+            v, lo, hi = (_numeric(g, c, "summary") for c in cols[3:])
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            ax.hlines(v, pos - width / 2, pos + width / 2, color="black", lw=1.4, label="mean")
+            band = {"color": "black", "lw": 3.0, "alpha": 0.35, "label": "95 % over datasets"}
+            ax.vlines(pos[ok], lo[ok], hi[ok], **band)
+            ax.set_xticks(pos, methods, rotation=30, ha="right")
+            ax.set_ylabel(_label(metric))
+            ax.grid(True, axis="y", color="0.9", lw=0.6)
+            ax.set_axisbelow(True)
+        axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)
+        fig.suptitle(f"{len(methods)} methods on {n} dataset(s): dots per dataset, bar = mean")
+        fig.tight_layout()
         _save(fig, path)

@@ -14,6 +14,7 @@ import os
 from matplotlib.figure import Figure
 
 from facedyn._figures import (
+    plot_dataset_summary,
     plot_error_field,
     plot_filmstrip,
     plot_innovation_histograms,
@@ -138,6 +139,7 @@ def plot_tracked_points(tracks: object, path: str | os.PathLike[str]) -> None:
 
 __all__ = [
     "plot_audio_features",
+    "plot_dataset_summary",
     "plot_error_field",
     "plot_filmstrip",
     "plot_innovation_histograms",

@@ -195,13 +195,17 @@ def audio_features_clip(
 
 def list_outputs(config_path: PathLike) -> list[str]:
     """Lines naming what the workflow wrote for ``config_path`` (printed by ``make demo``)."""
-    from facedyn.config import load_clips, read_config, schema_path
+    from facedyn.config import read_config
 
     cfg = read_config(config_path)
-    clips = load_clips(cfg["clips"], schema_path("clips"), root=cfg["clips_root"])
+    # every output of a dataset, its clips' tracks too, is under results/{dataset}/
+    names = [d["name"] for d in cfg["datasets"]] or [cfg["dataset"]]
+    folders = [Path("results") / n for n in names]
+    if cfg["datasets"]:
+        folders.append(Path("results") / "summary")
     shown = {".png", ".svg", ".mp4", ".tsv", ".html"}
     lines = []
-    for folder in [*(Path("results") / c for c in clips.index), Path("results") / cfg["dataset"]]:
+    for folder in folders:
         files = sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
         lines.append(f"{folder}/: {len(files)} files")
         lines += [f"  {p}" for p in files if p.suffix in shown and "sweep/nd~" not in str(p)]
@@ -838,9 +842,10 @@ def summarize(
         _comparison_html(table, html, ref)
 
 
-def _comparison_html(table, out: PathLike, reference: str) -> None:
-    """One cell per method and metric: mean [95 % interval], and the difference from the
-    reference with its interval and the reference's share of wins."""
+def _comparison_rows(table, reference: str, wins: str = "wins {} %") -> str:
+    """The HTML table of one comparison: a cell per method and metric holding the mean
+    [95 % interval], and the difference from the reference with its interval, the reference's
+    share of wins (``wins`` formats it) and the reading."""
     import html as _html
 
     def f(v):
@@ -852,27 +857,92 @@ def _comparison_html(table, out: PathLike, reference: str) -> None:
         cells = [f"<th>{_html.escape(str(method))}</th>"]
         bym = g.set_index("metric")
         for m in metrics:
+            if m not in bym.index:
+                cells.append("<td></td>")
+                continue
             r = bym.loc[m]
             text = f"{f(r['value'])}<br><small>[{f(r['value_low'])}, {f(r['value_high'])}]</small>"
             if method != reference and np.isfinite(r["diff"]):
+                share = wins.format(f(100 * r["reference_wins"]))
                 text += (
                     f"<br><small>&Delta; {f(r['diff'])} [{f(r['diff_low'])}, "
-                    f"{f(r['diff_high'])}], {reference} wins {f(100 * r['reference_wins'])} %"
-                    f" ({_html.escape(str(r['reading']))})</small>"
+                    f"{f(r['diff_high'])}], {reference} {share}"
+                    f" ({_html.escape(str(r['reading']) or 'no interval')})</small>"
                 )
             cells.append(f"<td>{text}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
     head = "".join(f"<th>{_html.escape(m)}</th>" for m in metrics)
+    return f"<table border=0><tr><th>method</th>{head}</tr>{''.join(rows)}</table>"
+
+
+def _html_document(title: str, body: str, out: PathLike) -> None:
+    import html as _html
+
     doc = (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Metrics</title><style>"
-        "td,th{padding:2px 6px;text-align:right;font-family:monospace;vertical-align:top}"
-        "</style></head><body><h3>Every method against the paper's model "
-        f"({_html.escape(reference)}): mean over test units [95 % bootstrap interval]; "
-        "&Delta; = method - reference</h3><table border=0><tr><th>method</th>"
-        f"{head}</tr>{''.join(rows)}</table></body></html>\n"
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{_html.escape(title)}</title>"
+        "<style>td,th{padding:2px 6px;text-align:right;font-family:monospace;"
+        f"vertical-align:top}}</style></head><body>{body}</body></html>\n"
     )
     with atomic_path(out) as tmp:
         tmp.write_text(doc, encoding="utf-8")
+
+
+def _comparison_html(table, out: PathLike, reference: str) -> None:
+    """One cell per method and metric: mean [95 % interval], and the difference from the
+    reference with its interval and the reference's share of wins."""
+    import html as _html
+
+    body = (
+        "<h3>Every method against the paper's model "
+        f"({_html.escape(reference)}): mean over test units [95 % bootstrap interval]; "
+        f"&Delta; = method - reference</h3>{_comparison_rows(table, reference)}"
+    )
+    _html_document("Metrics", body, out)
+
+
+def summarize_datasets(
+    tables: list[PathLike],
+    names: list[str],
+    out: PathLike,
+    *,
+    html: PathLike | None = None,
+    figure: PathLike | None = None,
+    reference: str = "full",
+) -> None:
+    """The methods across datasets: one table (TSV, ``html``) and one ``figure``.
+
+    Reads each dataset's ``metrics.tsv`` (``tables``, parallel to ``names``) and writes the
+    table of :func:`facedyn.summary.across_datasets`: per method and metric the mean over
+    datasets with its t interval over datasets, the mean difference from ``reference`` with
+    its interval and in how many datasets the reference was better, tied or worse; then each
+    dataset's own rows (bootstrap intervals over its test units).
+    """
+    import html as _html
+
+    from facedyn.plots import plot_dataset_summary
+    from facedyn.summary import ACROSS, across_datasets, read_dataset_tables
+
+    summary = across_datasets(read_dataset_tables(tables, names), reference=reference)
+    with atomic_path(out) as tmp:
+        summary.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
+    if html is not None:
+        n = len(names)
+        parts = [
+            f"<h3>Every method against the paper's model ({_html.escape(reference)}) over "
+            f"{n} dataset(s): mean of the datasets' means [95 % t interval over datasets]; "
+            "&Delta; = method - reference; the share is of datasets in which the reference "
+            "has the lower loss</h3>",
+            _comparison_rows(summary[summary["dataset"] == ACROSS], reference, "better in {} %"),
+        ]
+        for name in names:
+            parts += [
+                f"<h3>{_html.escape(name)}: mean over its test units [95 % bootstrap "
+                "interval]; the share is of resamples</h3>",
+                _comparison_rows(summary[summary["dataset"] == name], reference),
+            ]
+        _html_document("Metrics across datasets", "".join(parts), html)
+    if figure is not None:
+        plot_dataset_summary(summary, figure, across=ACROSS)
 
 
 def evaluation_figures(

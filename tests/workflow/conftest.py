@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -46,6 +47,51 @@ def write_tiny_config(work: Path, sweep: dict | None = None, truth: bool = True)
     else:
         (work / "clips.tsv").write_text(f"clip\tvideo\taudio\n{row}\n")
     path = work / "tiny.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+#: The two datasets of :func:`write_two_dataset_config` (both name their one clip ``demo``).
+TWO_DATASETS = ("spk_a", "spk_b")
+
+
+def second_demo_clip(dest: Path, seed: int = 1) -> Path:
+    """A second 4-s demo clip (another seed: another face, speech and motion) in ``dest``."""
+    if not (dest / "demo.mp4").is_file():
+        cmd = [sys.executable, "-m", "facedyn", "demo-clip", "--out", str(dest)]
+        subprocess.run(
+            [*cmd, "--seed", str(seed), "--seconds", "4"],
+            check=True,
+            capture_output=True,
+            timeout=300,
+        )
+    return dest
+
+
+def write_two_dataset_config(work: Path, clip_b: Path) -> Path:
+    """The tiny config with ``datasets:`` spk_a (the demo clip, a 2-point sweep) and spk_b
+    (the clip in ``clip_b``, its own orders, no sweep); both call their clip ``demo``."""
+    config = write_tiny_config(
+        work, sweep={"n_det": [1, 2], "n_stoch": [1], "u_dim": [2], "samples": 2}
+    )
+    cfg = yaml.safe_load(config.read_text())
+    b = work / "data" / "demo_b"
+    if not b.exists():
+        shutil.copytree(clip_b, b)
+    (work / "clips_b.tsv").write_text(
+        "clip\tvideo\taudio\ttruth\n"
+        "demo\tdata/demo_b/demo.mp4\tdata/demo_b/demo.wav\tdata/demo_b/truth.npz\n"
+    )
+    cfg["datasets"] = [
+        {"name": TWO_DATASETS[0], "clips": str(work / "clips.tsv")},
+        {
+            "name": TWO_DATASETS[1],
+            "clips": str(work / "clips_b.tsv"),
+            "model": {"n_det": 2, "n_stoch": 1},
+            "sweep": {"n_det": []},
+        },
+    ]
+    path = work / "two.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
 
@@ -153,6 +199,43 @@ def reference_run(tmp_path_factory) -> tuple[Path, Path]:
     return work, config
 
 
+#: What the two-dataset runs build: both datasets' metrics (tracking, fit, baselines,
+#: evaluation), spk_a's sweep and the summary across them (15 jobs; the figures and videos of
+#: a dataset are the one-dataset tests' business).
+TWO_DATASET_TARGETS = ("results/summary/metrics.tsv", "results/spk_a/sweep/summary.tsv")
+
+
+def benchmark_seconds(work: Path) -> dict[str, float]:
+    """{job: seconds} from the ``benchmark:`` files of a run (the jobs' own run time)."""
+    out = {}
+    for p in sorted((work / "benchmarks").rglob("*.tsv")):
+        lines = p.read_text().splitlines()
+        out[str(p.relative_to(work / "benchmarks"))] = float(lines[1].split("\t")[0])
+    return out
+
+
+@pytest.fixture(scope="session")
+def second_clip(tmp_path_factory) -> Path:
+    """The second demo clip (seed 1) of the two-dataset runs, made once per session."""
+    return second_demo_clip(tmp_path_factory.mktemp("clip_b"))
+
+
+@pytest.fixture(scope="session")
+def two_dataset_run(tmp_path_factory, second_clip) -> tuple[Path, Path, float]:
+    """The two-dataset config run locally with --cores 2: (folder, config, wall seconds)."""
+    import time
+
+    if not SNAKEMAKE.exists():
+        pytest.skip("snakemake is not installed in this environment")
+    work = tmp_path_factory.mktemp("two_local")
+    config = write_two_dataset_config(work, second_clip)
+    t0 = time.perf_counter()
+    out = run_snakemake(work, config, *TWO_DATASET_TARGETS)
+    wall = time.perf_counter() - t0
+    assert out.returncode == 0, out.stderr[-4000:]
+    return work, config, wall
+
+
 @pytest.fixture(scope="session")
 def wf() -> SimpleNamespace:
     """The helpers above, for test modules (a conftest is not importable by name)."""
@@ -163,4 +246,6 @@ def wf() -> SimpleNamespace:
         run=run_snakemake,
         outputs=outputs,
         compare_runs=compare_runs,
+        second_demo_clip=second_demo_clip,
+        write_two_dataset_config=write_two_dataset_config,
     )

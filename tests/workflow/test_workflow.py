@@ -55,8 +55,8 @@ def workflow_run(reference_run):
 EXPECTED = [
     "data/demo/demo.mp4",
     "data/demo/truth.npz",
-    "results/demo/tracks.npz",
-    "results/demo/figures/tracked_points.png",
+    "results/tiny/clips/demo/tracks.npz",
+    "results/tiny/clips/demo/figures/tracked_points.png",
     "results/tiny/figures/speech/demo.png",
     "results/tiny/tables/model.html",
     "results/tiny/tables/tracks.html",

@@ -1,9 +1,12 @@
 # Config validation, the clip table, input functions and wildcard constraints (no rules here).
 # Nothing here imports facedyn: the workflow parses with Snakemake alone (so it works as a
 # Snakemake `module` and with --sdm conda); the rules call the package in their jobs.
+import copy
+import re
 import shlex
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pandas as pd
 from snakemake.exceptions import WorkflowError
@@ -30,9 +33,6 @@ def validated(data, schema, where):
                 f"{', '.join(sorted(known))} (config/README.md lists every key)."
             ) from None
         raise WorkflowError(f"{where}: key '{key or '(top level)'}': {err.message}.") from None
-
-
-validated(config, "../schemas/config.schema.yaml", "config")
 
 
 def read_clips(path, root):
@@ -66,98 +66,259 @@ def read_clips(path, root):
     return table.set_index("clip", drop=False)
 
 
-CLIPS = read_clips(config["clips"], config["clips_root"])
-DATASET = config["dataset"]
-REFERENCE_CLIP = CLIPS.index[0]
-SPLIT = config["split"]
+# The config files Snakemake read (config/config.yaml first, then each --configfile on top),
+# named in every message about the config.
+CONFIG_WHERE = "config (" + (", ".join(map(str, workflow.configfiles)) or "no file") + ")"
+validated(config, "../schemas/config.schema.yaml", CONFIG_WHERE)
 
-if SPLIT["kind"] == "half":
-    TRAIN_CLIPS = list(CLIPS.index)
-    TEST_CLIPS = list(CLIPS.index)
-else:
-    roles = CLIPS["role"]
-    TRAIN_CLIPS = list(CLIPS.index[roles == "train"])
-    TEST_CLIPS = list(CLIPS.index[roles == "test"])
-    if not TRAIN_CLIPS or not TEST_CLIPS:
-        raise WorkflowError(
-            f"{config['clips']}: split kind 'clips' needs a role column naming train and test clips"
-        )
-    if TRAIN_CLIPS[0] != REFERENCE_CLIP:
-        raise WorkflowError(f"{config['clips']}: the first row (the reference clip) must train")
+#: Sections a dataset of ``datasets:`` may override (the rest is shared by the whole run).
+DATASET_SECTIONS = ("split", "tracking", "audio", "model", "synthesis", "evaluate", "sweep")
+#: Output folders under results/ that are not datasets.
+RESERVED_NAMES = ("summary",)
 
-SWEEP = config["sweep"]
-SWEEP_POINTS = [
-    (nd, ns, u) for nd in SWEEP["n_det"] for ns in SWEEP["n_stoch"] for u in SWEEP["u_dim"]
-]
+
+def merged(base, over):
+    """``base`` with the keys of ``over`` laid over it, nested sections key by key."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def dataset_config(entry, where):
+    """The whole config as one dataset sees it: the shared sections with its overrides."""
+    own = {k: v for k, v in config.items() if k != "datasets"}
+    own.update(dataset=entry["name"], clips=entry["clips"], clips_root=entry.get("clips_root"))
+    own = merged(own, {k: entry[k] for k in DATASET_SECTIONS if entry.get(k)})
+    validated(own, "../schemas/config.schema.yaml", where)
+    return own
+
+
+def load_dataset(cfg, where):
+    """Clip table, tracking reference, train/test clips and sweep grid of one dataset."""
+    clips = read_clips(cfg["clips"], cfg["clips_root"])
+    reference = clips.index[0]
+    split = cfg["split"]
+    if split["kind"] == "half":
+        train, test = list(clips.index), list(clips.index)
+    else:
+        roles = clips["role"]
+        train = list(clips.index[roles == "train"])
+        test = list(clips.index[roles == "test"])
+        if not train or not test:
+            raise WorkflowError(
+                f"{where}: clip table {cfg['clips']}: split kind 'clips' needs a role column "
+                "naming train and test clips (or set split.kind: half)."
+            )
+        if train[0] != reference:
+            raise WorkflowError(
+                f"{where}: clip table {cfg['clips']}: the first row (the reference clip of the "
+                "shared point set) must have role train; move a training clip to the top."
+            )
+    sweep = cfg["sweep"]
+    points = [
+        (nd, ns, u) for nd in sweep["n_det"] for ns in sweep["n_stoch"] for u in sweep["u_dim"]
+    ]
+    features = sweep["features"] or [cfg["audio"]["features"]]
+    # an order of None is the automatic (cross-validated) one: "auto" in the path
+    grid = [
+        (f, "auto" if nd is None else nd, "auto" if ns is None else ns, u)
+        for f in features
+        for (nd, ns, u) in points
+    ]
+    return SimpleNamespace(
+        name=cfg["dataset"],
+        config=cfg,
+        clips=clips,
+        reference=reference,
+        train=train,
+        test=test,
+        split=split,
+        sweep_grid=grid,
+    )
+
+
+def load_datasets():
+    """Every dataset of the run by name: the ``datasets:`` list, else the one top-level dataset."""
+    if config["datasets"]:
+        entries = [
+            (entry, f"{CONFIG_WHERE}, datasets[{i}] ({entry['name']})")
+            for i, entry in enumerate(config["datasets"])
+        ]
+    else:
+        entries = [
+            (
+                {
+                    "name": config["dataset"],
+                    "clips": config["clips"],
+                    "clips_root": config["clips_root"],
+                },
+                CONFIG_WHERE,
+            )
+        ]
+    out = {}
+    for entry, where in entries:
+        name = entry["name"]
+        if name in RESERVED_NAMES:
+            raise WorkflowError(
+                f"{where}: the dataset name {name!r} is reserved (results/{name}/ holds the "
+                "summary across datasets); choose another name."
+            )
+        if name in out:
+            raise WorkflowError(
+                f"{where}: dataset name {name!r} repeats; each dataset of 'datasets:' needs its "
+                "own name (it is the results/{name}/ folder)."
+            )
+        out[name] = load_dataset(dataset_config(entry, where), where)
+    return out
+
+
+DATASETS = load_datasets()
+#: True when the config lists ``datasets:`` (then results/summary/ compares them).
+MULTI = bool(config["datasets"])
+ALL_CLIPS = sorted({c for d in DATASETS.values() for c in d.clips.index})
 
 
 wildcard_constraints:
-    clip="|".join(CLIPS.index),
-    dataset=DATASET,
+    clip="|".join(re.escape(c) for c in ALL_CLIPS),
+    dataset="|".join(re.escape(d) for d in DATASETS),
     nd=r"\d+",
     ns=r"\d+",
     u=r"\d+",
 
 
-def sound_of(clip):
+def ds(wildcards):
+    """The dataset of a job."""
+    return DATASETS[wildcards.dataset]
+
+
+def setting(section, key=None):
+    """A params function: the job's dataset's ``section`` (or its ``key``) of the config, with
+    the dataset's overrides."""
+    if key is None:
+        return lambda wildcards: DATASETS[wildcards.dataset].config[section]
+    return lambda wildcards: DATASETS[wildcards.dataset].config[section][key]
+
+
+def clip_tracks(dataset, clip):
+    """Where the tracks of one clip of one dataset go (clip ids are unique only per dataset)."""
+    return f"results/{dataset}/clips/{clip}/tracks.npz"
+
+
+def sound_of(dataset, clip):
     """The separate sound file when the table names one, else the video's own sound track."""
-    row = CLIPS.loc[clip]
+    row = DATASETS[dataset].clips.loc[clip]
     return row["audio"] if row["audio"] else row["video"]
 
 
 def clip_video(wildcards):
-    return CLIPS.loc[wildcards.clip, "video"]
+    return ds(wildcards).clips.loc[wildcards.clip, "video"]
 
 
 def clip_sound(wildcards):
-    return sound_of(wildcards.clip)
+    return sound_of(wildcards.dataset, wildcards.clip)
 
 
 def reference_tracks(wildcards):
     """Clips after the first share the first clip's point set (registration across clips)."""
-    if wildcards.clip == REFERENCE_CLIP:
+    ref = ds(wildcards).reference
+    if wildcards.clip == ref:
         return []
-    return f"results/{REFERENCE_CLIP}/tracks.npz"
+    return clip_tracks(wildcards.dataset, ref)
 
 
 def clip_truth(wildcards):
-    return CLIPS.loc[wildcards.clip, "truth"] or []
+    return ds(wildcards).clips.loc[wildcards.clip, "truth"] or []
+
+
+def clip_role(wildcards):
+    return "train" if wildcards.clip in ds(wildcards).train else "test"
 
 
 def train_inputs(wildcards):
+    d = ds(wildcards)
     return {
-        "tracks": [f"results/{c}/tracks.npz" for c in TRAIN_CLIPS],
-        "sounds": [sound_of(c) for c in TRAIN_CLIPS],
-        "videos": [CLIPS.loc[c, "video"] for c in TRAIN_CLIPS],
+        "tracks": [clip_tracks(d.name, c) for c in d.train],
+        "sounds": [sound_of(d.name, c) for c in d.train],
+        "videos": [d.clips.loc[c, "video"] for c in d.train],
     }
 
 
+def test_inputs(wildcards):
+    d = ds(wildcards)
+    return {
+        "test_tracks": [clip_tracks(d.name, c) for c in d.test],
+        "test_sounds": [sound_of(d.name, c) for c in d.test],
+    }
+
+
+def dataset_tracks_stats(wildcards):
+    d = ds(wildcards)
+    return [f"results/{d.name}/clips/{c}/tracks.json" for c in d.clips.index]
+
+
 def per_test(pattern):
-    return expand(pattern, dataset=DATASET, clip=TEST_CLIPS)
+    """An input function: ``pattern`` for every test clip of the job's dataset."""
+    return lambda wildcards: expand(pattern, dataset=wildcards.dataset, clip=ds(wildcards).test)
+
+
+def sweep_points(wildcards):
+    grid = ds(wildcards).sweep_grid
+    return expand(
+        "results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
+        zip,
+        dataset=[wildcards.dataset] * len(grid),
+        features=[p[0] for p in grid],
+        nd=[p[1] for p in grid],
+        ns=[p[2] for p in grid],
+        u=[p[3] for p in grid],
+    )
+
+
+def dataset_outputs(d):
+    def for_tests(pattern):
+        return expand(pattern, dataset=d.name, clip=d.test)
+
+    outs = [
+        *expand(
+            "results/{dataset}/clips/{clip}/figures/tracked_points.png",
+            dataset=d.name,
+            clip=d.clips.index,
+        ),
+        *expand("results/{dataset}/figures/speech/{clip}.png", dataset=d.name, clip=d.clips.index),
+        f"results/{d.name}/tables/model.html",
+        f"results/{d.name}/tables/tracks.html",
+        f"results/{d.name}/figures/innovations.png",
+        f"results/{d.name}/metrics.tsv",
+        f"results/{d.name}/claims.tsv",
+        f"results/{d.name}/figures/pit.png",
+        f"results/{d.name}/figures/spectra.png",
+        f"results/{d.name}/figures/scores.png",
+        *for_tests("results/{dataset}/test/{clip}/side_by_side.mp4"),
+        *for_tests("results/{dataset}/test/{clip}/figures/filmstrip.png"),
+        *for_tests("results/{dataset}/test/{clip}/figures/error_field.png"),
+        *for_tests("results/{dataset}/test/{clip}/figures/point_error.png"),
+        *for_tests("results/{dataset}/test/{clip}/figures/metrics.png"),
+    ]
+    if d.sweep_grid:
+        outs += [
+            f"results/{d.name}/sweep/summary.tsv",
+            f"results/{d.name}/sweep/heatmap.png",
+            f"results/{d.name}/sweep/chosen.json",
+        ]
+    return outs
+
+
+SUMMARY_OUTPUTS = [
+    "results/summary/metrics.tsv",
+    "results/summary/metrics.html",
+    "results/summary/methods.png",
+]
 
 
 def all_outputs():
-    outs = [
-        *expand("results/{clip}/figures/tracked_points.png", clip=CLIPS.index),
-        *expand("results/{dataset}/figures/speech/{clip}.png", dataset=DATASET, clip=CLIPS.index),
-        f"results/{DATASET}/tables/model.html",
-        f"results/{DATASET}/tables/tracks.html",
-        f"results/{DATASET}/figures/innovations.png",
-        f"results/{DATASET}/metrics.tsv",
-        f"results/{DATASET}/claims.tsv",
-        f"results/{DATASET}/figures/pit.png",
-        f"results/{DATASET}/figures/spectra.png",
-        f"results/{DATASET}/figures/scores.png",
-        *per_test("results/{dataset}/test/{clip}/side_by_side.mp4"),
-        *per_test("results/{dataset}/test/{clip}/figures/filmstrip.png"),
-        *per_test("results/{dataset}/test/{clip}/figures/error_field.png"),
-        *per_test("results/{dataset}/test/{clip}/figures/point_error.png"),
-        *per_test("results/{dataset}/test/{clip}/figures/metrics.png"),
-    ]
-    if SWEEP_POINTS:
-        outs += [
-            f"results/{DATASET}/sweep/summary.tsv",
-            f"results/{DATASET}/sweep/heatmap.png",
-            f"results/{DATASET}/sweep/chosen.json",
-        ]
-    return outs
+    outs = [o for d in DATASETS.values() for o in dataset_outputs(d)]
+    return outs + (SUMMARY_OUTPUTS if MULTI else [])

@@ -8,11 +8,12 @@ rule baselines:
             "results/{dataset}/baselines.json",
             caption="../report/baselines.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"table": "what each baseline chose"},
         ),
     params:
-        split=SPLIT,
-        evaluate=config["evaluate"],
+        split=setting("split"),
+        evaluate=setting("evaluate"),
     resources:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
@@ -32,7 +33,7 @@ rule evaluate:
         unpack(train_inputs),
         model=rules.fit.output.model,
         baselines=rules.baselines.output.baselines,
-        test_tracks="results/{clip}/tracks.npz",
+        test_tracks=rules.track.output.tracks,
         test_sound=clip_sound,
         video=clip_video,
         truth=clip_truth,
@@ -41,16 +42,16 @@ rule evaluate:
             "results/{dataset}/test/{clip}/metrics.tsv",
             caption="../report/metrics.rst",
             category="5. Evaluation",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "table": "metrics"},
         ),
         json="results/{dataset}/test/{clip}/metrics.json",
         npz="results/{dataset}/test/{clip}/evaluation.npz",
         units="results/{dataset}/test/{clip}/units.tsv",
     params:
-        split=SPLIT,
-        evaluate=config["evaluate"],
-        seed=config["synthesis"]["seed"],
+        split=setting("split"),
+        evaluate=setting("evaluate"),
+        seed=setting("synthesis", "seed"),
     resources:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
@@ -70,32 +71,32 @@ rule error_figures:
         evaluation=rules.evaluate.output.npz,
         metrics=rules.evaluate.output.json,
         tsv=rules.evaluate.output.tsv,
-        tracks="results/{clip}/tracks.npz",
+        tracks=rules.track.output.tracks,
         video=clip_video,
     output:
         field=report(
             "results/{dataset}/test/{clip}/figures/error_field.png",
             caption="../report/error_field.rst",
             category="5. Evaluation",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "Fig. 3 error field"},
         ),
         trace=report(
             "results/{dataset}/test/{clip}/figures/point_error.png",
             caption="../report/point_error.rst",
             category="5. Evaluation",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "Fig. 3 point error"},
         ),
         bars=report(
             "results/{dataset}/test/{clip}/figures/metrics.png",
             caption="../report/metrics_bars.rst",
             category="5. Evaluation",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "metrics by method"},
         ),
     params:
-        point=config["evaluate"]["point"],
+        point=setting("evaluate", "point"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -118,6 +119,7 @@ rule innovations_figure:
             "results/{dataset}/figures/innovations.png",
             caption="../report/innovations.rst",
             category="3. Identification",
+            subcategory="{dataset}",
             labels={"figure": "Fig. 1 innovation densities"},
         ),
     params:
@@ -146,22 +148,25 @@ rule metrics_summary:
             "results/{dataset}/metrics.tsv",
             caption="../report/metrics_summary.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"table": "every method against the paper's model, with intervals"},
         ),
         html=report(
             "results/{dataset}/tables/metrics.html",
             caption="../report/metrics_summary.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"table": "metrics with bootstrap intervals (html)"},
         ),
         claims=report(
             "results/{dataset}/claims.tsv",
             caption="../report/claims.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"table": "the paper's claims and the goals, true or false"},
         ),
     params:
-        evaluate=config["evaluate"],
+        evaluate=setting("evaluate"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -185,18 +190,21 @@ rule evaluation_figures:
             "results/{dataset}/figures/pit.png",
             caption="../report/pit.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"figure": "calibration (PIT histograms)"},
         ),
         spectra=report(
             "results/{dataset}/figures/spectra.png",
             caption="../report/spectra.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"figure": "aperture and velocity spectra"},
         ),
         scores=report(
             "results/{dataset}/figures/scores.png",
             caption="../report/scores.rst",
             category="5. Evaluation",
+            subcategory="{dataset}",
             labels={"figure": "differences from the paper's model"},
         ),
     resources:
@@ -211,3 +219,42 @@ rule evaluation_figures:
         "../envs/facedyn.yaml"
     script:
         "../scripts/evaluation_figures.py"
+
+
+# Only with a `datasets:` list (all_outputs asks for it): the methods across the datasets.
+rule datasets_summary:
+    input:
+        tables=expand("results/{dataset}/metrics.tsv", dataset=list(DATASETS)),
+    output:
+        tsv=report(
+            "results/summary/metrics.tsv",
+            caption="../report/datasets_summary.rst",
+            category="7. Across datasets",
+            labels={"table": "every method against the paper's model, over datasets"},
+        ),
+        html=report(
+            "results/summary/metrics.html",
+            caption="../report/datasets_summary.rst",
+            category="7. Across datasets",
+            labels={"table": "metrics over datasets and per dataset (html)"},
+        ),
+        figure=report(
+            "results/summary/methods.png",
+            caption="../report/datasets_summary_figure.rst",
+            category="7. Across datasets",
+            labels={"figure": "methods per dataset and over datasets"},
+        ),
+    params:
+        names=list(DATASETS),
+    resources:
+        mem_mb=lambda wildcards, attempt: 1000 * attempt,
+        runtime=10,
+    threads: 1
+    log:
+        "logs/summary/datasets_summary.log",
+    benchmark:
+        "benchmarks/summary/datasets_summary.tsv"
+    conda:
+        "../envs/facedyn.yaml"
+    script:
+        "../scripts/datasets_summary.py"

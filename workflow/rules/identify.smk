@@ -5,9 +5,9 @@ rule fit:
         model="results/{dataset}/model.npz",
         summary="results/{dataset}/model.json",
     params:
-        audio=config["audio"],
-        model=config["model"],
-        split=SPLIT,
+        audio=setting("audio"),
+        model=setting("model"),
+        split=setting("split"),
     resources:
         mem_mb=lambda wildcards, attempt: 4000 * attempt,
         runtime=60,
@@ -25,19 +25,19 @@ rule fit:
 rule speech_figure:
     input:
         model=rules.fit.output.model,
-        tracks="results/{clip}/tracks.npz",
+        tracks=rules.track.output.tracks,
         sound=clip_sound,
     output:
         figure=report(
             "results/{dataset}/figures/speech/{clip}.png",
             caption="../report/speech.rst",
             category="2. Speech input",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "spectrogram and the model's u(t)"},
         ),
     params:
-        split=SPLIT,
-        role=lambda wildcards: "train" if wildcards.clip in TRAIN_CLIPS else "test",
+        split=setting("split"),
+        role=clip_role,
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -55,18 +55,20 @@ rule speech_figure:
 rule summary_tables:
     input:
         model=rules.fit.output.summary,
-        tracks=expand("results/{clip}/tracks.json", clip=CLIPS.index),
+        tracks=dataset_tracks_stats,
     output:
         model=report(
             "results/{dataset}/tables/model.html",
             caption="../report/model_table.rst",
             category="3. Identification",
+            subcategory="{dataset}",
             labels={"table": "identified model (model.json)"},
         ),
         tracks=report(
             "results/{dataset}/tables/tracks.html",
             caption="../report/tracks_table.rst",
             category="1. Tracking",
+            subcategory="{dataset}",
             labels={"table": "tracking statistics (tracks.json)"},
         ),
     params:

@@ -2,7 +2,7 @@ rule render:
     input:
         model=rules.fit.output.model,
         trajectories=rules.synthesize.output.trajectories,
-        tracks="results/{clip}/tracks.npz",
+        tracks=rules.track.output.tracks,
         video=clip_video,
         sound=clip_sound,
     output:
@@ -10,19 +10,19 @@ rule render:
             "results/{dataset}/test/{clip}/side_by_side.mp4",
             caption="../report/side_by_side.rst",
             category="4. Synthesis",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "side-by-side video"},
         ),
         filmstrip=report(
             "results/{dataset}/test/{clip}/figures/filmstrip.png",
             caption="../report/filmstrip.rst",
             category="4. Synthesis",
-            subcategory="{clip}",
+            subcategory="{dataset}: {clip}",
             labels={"clip": "{clip}", "figure": "Fig. 4 filmstrip"},
         ),
     params:
-        split=SPLIT,
-        n_frames=config["evaluate"]["filmstrip_frames"],
+        split=setting("split"),
+        n_frames=setting("evaluate", "filmstrip_frames"),
     resources:
         mem_mb=lambda wildcards, attempt: 2000 * attempt,
         runtime=30,

@@ -1,13 +1,13 @@
 rule synthesize:
     input:
         model=rules.fit.output.model,
-        tracks="results/{clip}/tracks.npz",
+        tracks=rules.track.output.tracks,
         sound=clip_sound,
     output:
         trajectories="results/{dataset}/test/{clip}/synth.npz",
     params:
-        split=SPLIT,
-        synthesis=config["synthesis"],
+        split=setting("split"),
+        synthesis=setting("synthesis"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

@@ -9,7 +9,7 @@ properties:
   clip:
     type: string
     pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
-    description: Unique clip id, used in output paths results/{clip}/.
+    description: Clip id, unique within its table, used in output paths results/{dataset}/clips/{clip}/.
   video:
     type: string
     minLength: 1

@@ -20,6 +20,60 @@ properties:
     type: [string, "null"]
     description: Folder that relative video/audio paths of the clip table are relative to (null = the working directory).
     default: null
+  datasets:
+    type: array
+    description: >
+      Several datasets in one run (e.g. one per speaker). Each entry names its own clip table,
+      clips_root and split and may override keys of the tracking, audio, model, synthesis,
+      evaluate and sweep sections below (which then hold what the datasets share). Each
+      dataset gets its own tracking reference, model, tests and sweep under results/{name}/,
+      and results/summary/ compares the methods across them. Empty = one dataset, named by
+      the top-level dataset, clips and clips_root keys (which are not used otherwise).
+    default: []
+    items:
+      type: object
+      additionalProperties: false
+      required: [name, clips]
+      properties:
+        name:
+          type: string
+          pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+          description: Name of the dataset; its outputs go to results/{name}/ (not 'summary', which holds the cross-dataset summary).
+        clips:
+          type: string
+          description: Path of the dataset's clip table (TSV), relative to the working directory.
+        clips_root:
+          type: [string, "null"]
+          description: Folder that relative paths of this clip table are relative to (null = the working directory).
+          default: null
+        split:
+          type: object
+          description: Overrides of the split section for this dataset (same keys, checked after merging).
+          default: {}
+        tracking:
+          type: object
+          description: Overrides of the tracking section for this dataset (same keys, checked after merging).
+          default: {}
+        audio:
+          type: object
+          description: Overrides of the audio section for this dataset (same keys, checked after merging).
+          default: {}
+        model:
+          type: object
+          description: Overrides of the model section for this dataset (same keys, checked after merging).
+          default: {}
+        synthesis:
+          type: object
+          description: Overrides of the synthesis section for this dataset (same keys, checked after merging).
+          default: {}
+        evaluate:
+          type: object
+          description: Overrides of the evaluate section for this dataset (same keys, checked after merging).
+          default: {}
+        sweep:
+          type: object
+          description: Overrides of the sweep section for this dataset (same keys, checked after merging).
+          default: {}
   demo:
     type: object
     description: The synthetic demo clip (rule demo_clip), written to data/demo/.
