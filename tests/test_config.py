@@ -126,3 +126,24 @@ def test_every_key_is_documented_in_config_readme():
             if f"{name}.{child}" not in readme:
                 missing.append(f"{name}.{child}")
     assert not missing, f"config/README.md does not document {missing}"
+
+
+@pytest.mark.parametrize(
+    ("entry", "message"),
+    [
+        ({"name": "b", "clips": "b.tsv", "modle": {}}, r"unknown key 'datasets\.0\.modle'"),
+        ({"name": "b"}, r"key 'datasets\.0': 'clips' is a required property"),
+        ({"name": "b c", "clips": "b.tsv"}, r"key 'datasets\.0\.name': 'b c' does not match"),
+    ],
+    ids=["typo", "no-clips", "bad-name"],
+)
+def test_bad_datasets_entry_is_named(config, entry, message):
+    with pytest.raises(ConfigError, match=rf"my\.yaml: {message}"):
+        validate_config({**config, "datasets": [entry]}, SCHEMA, where="my.yaml")
+
+
+def test_datasets_list_validates_with_its_overrides_left_for_the_merge(config):
+    entry = {"name": "s2", "clips": "s2.tsv", "model": {"n_det": 4}}
+    out = validate_config({**config, "datasets": [entry]}, SCHEMA)
+    assert out["datasets"][0]["model"] == {"n_det": 4}  # no section defaults filled in
+    assert validate_config(config, SCHEMA)["datasets"] == []  # the one-dataset form

@@ -103,10 +103,6 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
             r"datasets\[1\] \(spk_b\): unknown key tracking\.max_pionts",
         ),
         (
-            lambda cfg: cfg["datasets"][0].update(modle={"n_det": 1}),
-            r"unknown key datasets\.0\.modle",
-        ),
-        (
             lambda cfg: cfg["datasets"][1]["model"].update(n_det=-1),
             r"datasets\[1\] \(spk_b\): key 'model\.n_det'",
         ),
@@ -118,14 +114,11 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
             lambda cfg: cfg["datasets"][1].update(name="summary"),
             r"the dataset name 'summary' is reserved",
         ),
-        (
-            lambda cfg: cfg["datasets"][1].pop("clips"),
-            r"'clips' is a required property",
-        ),
     ],
-    ids=["override-typo", "entry-typo", "override-range", "repeat", "reserved", "no-clips"],
+    ids=["override-typo", "override-range", "repeat", "reserved"],
 )
 def test_bad_dataset_entry_stops_before_any_job(tmp_path, second_clip, edit, message):
+    """What only the merged dataset config shows (the entries' own keys: tests/test_config.py)."""
     out = _dry_run(tmp_path, second_clip, edit)
     text = out.stdout + out.stderr
     assert out.returncode != 0

@@ -1,0 +1,123 @@
+"""A two-dataset config runs through SLURM and gives what a local run gives, byte for byte.
+
+The session's local run (``two_dataset_run``, tests/workflow/conftest.py: two speakers from
+two demo clips, both with a clip called ``demo``; spk_a with a 2-point sweep, spk_b with its
+own orders) builds both datasets' tracks, models, baselines, evaluations and metrics, spk_a's
+sweep and the summary across datasets with ``--cores 2``. The same config then runs in
+another folder through ``snakemake-executor-plugin-slurm`` on a one-node SLURM that the test
+brings up (tests/workflow/slurm_harness.py): every job (demo clip, tracking, fits, sweep
+points, summaries) is one sbatch job, the datasets' jobs side by side. Skips with the
+harness's reason where SLURM cannot come up (not root, no apt-get).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import (
+    TWO_DATASET_TARGETS,
+    TWO_DATASETS,
+    benchmark_seconds,
+    compare_runs,
+    write_two_dataset_config,
+)
+from slurm_harness import LocalSlurm, run_snakemake, slurm_unavailable_reason
+
+REPO = Path(__file__).resolve().parents[2]
+PROFILE = REPO / "profiles" / "slurm"
+
+
+def base_args(work: Path, config: Path) -> list[str]:
+    return ["-s", str(REPO / "Snakefile"), "--directory", str(work), "--configfile", str(config)]
+
+
+def env_with_venv(env: dict) -> dict:
+    bindir = str(Path(sys.executable).parent)
+    return dict(env, PATH=f"{bindir}:{env.get('PATH', '')}")
+
+
+def planned_jobs(work: Path, config: Path, env: dict) -> int:
+    """Jobs a run of the targets will start, from Snakemake's dry run."""
+    res = run_snakemake(
+        [*base_args(work, config), "--dry-run", "--quiet", "rules", "--", *TWO_DATASET_TARGETS],
+        work,
+        env,
+        timeout_s=120,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    return int(re.search(r"^total\s+(\d+)$", res.stdout + res.stderr, re.M).group(1))
+
+
+def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
+    reason = slurm_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    local, _, local_s = two_dataset_run
+    work = tmp_path / "slurm"
+    config = write_two_dataset_config(work, second_clip)
+    n_jobs = planned_jobs(work, config, env_with_venv(dict(os.environ)))
+
+    cluster = LocalSlurm(tmp_path / "cluster", timeout_s=60)
+    with cluster:
+        t0 = time.perf_counter()
+        res = run_snakemake(
+            [
+                *base_args(work, config),
+                "--profile",
+                str(PROFILE),
+                # The profile's placeholders, replaced for the local cluster.
+                "--default-resources",
+                "slurm_partition=debug",
+                "mem_mb=1000",
+                "runtime=10",
+                "--slurm-no-account",
+                "--slurm-init-seconds-before-status-checks",
+                "1",
+                "--slurm-keep-successful-logs",
+                "--latency-wait",
+                "5",
+                "--retries",
+                "0",
+                "--jobs",
+                "8",
+                *TWO_DATASET_TARGETS,
+            ],
+            work,
+            env_with_venv(cluster.env),
+            timeout_s=480,
+        )
+        slurm_s = time.perf_counter() - t0
+        ctld = cluster.log_text("slurmctld")
+        assert res.returncode == 0, f"{res.stderr[-4000:]}\n--- slurmctld ---\n{ctld[-3000:]}"
+    # every job of the plan (both datasets, the sweep points, the summary) went through sbatch
+    submitted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
+    assert len(submitted) == n_jobs, ctld[-3000:]
+    root = work / ".snakemake" / "slurm_logs"
+    slurm_logs = list(root.rglob("*.log"))
+    assert len(slurm_logs) == n_jobs
+    rules = {part for p in slurm_logs for part in p.relative_to(root).parts if part[:5] == "rule_"}
+    assert rules >= {"rule_track", "rule_fit", "rule_sweep_point", "rule_datasets_summary"}
+    assert not cluster.remaining_pids()
+
+    # identical per-dataset results and one summary: every array, table and figure
+    assert compare_runs(local, work) == {}
+    for name in TWO_DATASETS:
+        assert (work / f"results/{name}/metrics.tsv").is_file()
+    assert (work / "results/summary/metrics.tsv").read_bytes() == (
+        local / "results/summary/metrics.tsv"
+    ).read_bytes()
+
+    own_local, own_slurm = (
+        sum(benchmark_seconds(local).values()),
+        sum(benchmark_seconds(work).values()),
+    )
+    print(
+        f"\n{n_jobs} jobs of two datasets: local --cores 2 {local_s:.1f} s wall "
+        f"({own_local:.1f} s in the jobs' own benchmarks), SLURM one node {slurm_s:.1f} s wall "
+        f"({own_slurm:.1f} s in the jobs)"
+    )
