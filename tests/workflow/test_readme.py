@@ -27,7 +27,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
-#: Commands that need a SLURM cluster: the README shows them, tests/workflow/test_slurm_sweep.py
+#: Commands that need a SLURM cluster: the README shows them, tests/workflow/test_slurm_datasets.py
 #: runs the same profile on a one-node SLURM it starts itself.
 NEEDS_CLUSTER = {".venv/bin/snakemake --profile profiles/slurm --configfile config/grid.yaml"}
 
