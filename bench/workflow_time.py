@@ -1,9 +1,9 @@
 """Where a workflow run's time goes: Snakemake's per-job benchmarks summed per rule.
 
 Every rule writes ``benchmarks/.../<rule>.tsv`` (wall seconds, CPU seconds, peak memory).
-This sums them per rule for one config's dataset and clips and prints a Markdown table (wall
-time is per job; on 2 cores two jobs run side by side, so the run's wall time is about half
-the sum when the machine is otherwise idle).
+This sums them per rule for one config's datasets and their clips and prints a Markdown table
+(wall time is per job; on 2 cores two jobs run side by side, so the run's wall time is about
+half the sum when the machine is otherwise idle).
 
     .venv/bin/python bench/workflow_time.py --config config/grid.yaml
 """
@@ -24,10 +24,13 @@ def rule_of(path: Path) -> str:
 
 
 def collect(config: Path, root: Path) -> pd.DataFrame:
+    """Every benchmark file of the config's datasets (a ``datasets:`` list, else ``dataset``),
+    their clips' tracking (``benchmarks/{dataset}/clips/{clip}/``) and the summary included."""
     cfg = yaml.safe_load(config.read_text())
-    clips = pd.read_csv(cfg["clips"], sep="\t", comment="#")["clip"].tolist()
-    files = list((root / "benchmarks" / cfg["dataset"]).rglob("*.tsv"))
-    files += [root / "benchmarks" / c / "track.tsv" for c in clips]
+    names = [d["name"] for d in cfg.get("datasets") or []] or [cfg["dataset"]]
+    if cfg.get("datasets"):
+        names.append("summary")
+    files = [f for n in names for f in sorted((root / "benchmarks" / n).rglob("*.tsv"))]
     rows = []
     for f in files:
         if not f.is_file():
@@ -53,17 +56,24 @@ def main() -> None:
     g = t.groupby("rule").agg(
         jobs=("wall_s", "size"),
         wall_s=("wall_s", "sum"),
+        mean_s=("wall_s", "mean"),
         cpu_s=("cpu_s", "sum"),
         max_rss_mb=("max_rss_mb", "max"),
     )
     g = g.sort_values("wall_s", ascending=False)
-    g.loc["total"] = [g["jobs"].sum(), g["wall_s"].sum(), g["cpu_s"].sum(), g["max_rss_mb"].max()]
-    print("| rule | jobs | wall s (sum) | CPU s (sum) | peak RSS MB |")
-    print("|---|---|---|---|---|")
+    g.loc["total"] = [
+        g["jobs"].sum(),
+        g["wall_s"].sum(),
+        g["wall_s"].sum() / g["jobs"].sum(),
+        g["cpu_s"].sum(),
+        g["max_rss_mb"].max(),
+    ]
+    print("| rule | jobs | wall s (sum) | wall s per job | CPU s (sum) | peak RSS MB |")
+    print("|---|---|---|---|---|---|")
     for rule, r in g.iterrows():
         print(
-            f"| {rule} | {int(r['jobs'])} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | "
-            f"{r['max_rss_mb']:.0f} |"
+            f"| {rule} | {int(r['jobs'])} | {r['wall_s']:.0f} | {r['mean_s']:.1f} | "
+            f"{r['cpu_s']:.0f} | {r['max_rss_mb']:.0f} |"
         )
 
 

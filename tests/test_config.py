@@ -147,3 +147,17 @@ def test_datasets_list_validates_with_its_overrides_left_for_the_merge(config):
     out = validate_config({**config, "datasets": [entry]}, SCHEMA)
     assert out["datasets"][0]["model"] == {"n_det": 4}  # no section defaults filled in
     assert validate_config(config, SCHEMA)["datasets"] == []  # the one-dataset form
+
+
+def test_grid_all_runs_grid_yaml_protocol_on_34_speakers():
+    """config/grid_all.yaml (not run here: it needs all of GRID) differs from grid.yaml only in
+    naming one dataset per speaker."""
+    one = yaml.safe_load((REPO / "config/grid.yaml").read_text())
+    many = yaml.safe_load((REPO / "config/grid_all.yaml").read_text())
+    names = [d["name"] for d in validate_config(many, SCHEMA)["datasets"]]
+    assert names == [f"grid_s{n}" for n in range(1, 35)]
+    assert many["datasets"][0]["clips"] == one["clips"]
+    for key in ("dataset", "clips", "clips_root"):
+        one.pop(key)
+    many.pop("datasets")
+    assert many == one

@@ -35,10 +35,13 @@ def validated(data, schema, where):
         raise WorkflowError(f"{where}: key '{key or '(top level)'}': {err.message}.") from None
 
 
-def read_clips(path, root):
+def read_clips(path, root, where="config"):
     """The clip table (TSV) indexed by clip id; relative paths resolved against ``root``."""
     if not Path(path).is_file():
-        raise WorkflowError(f"clip table {path} not found: set 'clips:' in the config.")
+        raise WorkflowError(
+            f"{where}: clip table {path} not found: write it (tab-separated, columns clip, "
+            "video[, audio, role, truth]) or set 'clips:' to an existing table."
+        )
     table = pd.read_csv(path, sep="\t", dtype=str, keep_default_na=False, comment="#")
     missing = [c for c in ("clip", "video") if c not in table.columns]
     if missing or table.empty:
@@ -99,7 +102,7 @@ def dataset_config(entry, where):
 
 def load_dataset(cfg, where):
     """Clip table, tracking reference, train/test clips and sweep grid of one dataset."""
-    clips = read_clips(cfg["clips"], cfg["clips_root"])
+    clips = read_clips(cfg["clips"], cfg["clips_root"], where)
     reference = clips.index[0]
     split = cfg["split"]
     if split["kind"] == "half":
