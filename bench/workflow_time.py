@@ -58,6 +58,7 @@ def main() -> None:
         wall_s=("wall_s", "sum"),
         mean_s=("wall_s", "mean"),
         cpu_s=("cpu_s", "sum"),
+        cpu_mean_s=("cpu_s", "mean"),
         max_rss_mb=("max_rss_mb", "max"),
     )
     g = g.sort_values("wall_s", ascending=False)
@@ -66,14 +67,18 @@ def main() -> None:
         g["wall_s"].sum(),
         g["wall_s"].sum() / g["jobs"].sum(),
         g["cpu_s"].sum(),
+        g["cpu_s"].sum() / g["jobs"].sum(),
         g["max_rss_mb"].max(),
     ]
-    print("| rule | jobs | wall s (sum) | wall s per job | CPU s (sum) | peak RSS MB |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| rule | jobs | wall s (sum) | wall s per job | CPU s (sum) | CPU s per job "
+        "| peak RSS MB |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for rule, r in g.iterrows():
         print(
             f"| {rule} | {int(r['jobs'])} | {r['wall_s']:.0f} | {r['mean_s']:.1f} | "
-            f"{r['cpu_s']:.0f} | {r['max_rss_mb']:.0f} |"
+            f"{r['cpu_s']:.0f} | {r['cpu_mean_s']:.1f} | {r['max_rss_mb']:.0f} |"
         )
 
 
