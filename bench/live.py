@@ -295,8 +295,9 @@ def main() -> None:
     for p in (DEMO_MODEL, DEMO_WAV):
         if not p.is_file():
             raise SystemExit(f"{p} is missing: run `make demo` first.")
+    import soundfile as sf
+
     from facedyn._speech import synthesize_speech
-    from facedyn.media import Audio, write_wav
     from facedyn.synthesis import load_face_model
 
     demo = load_face_model(DEMO_MODEL)
@@ -412,7 +413,7 @@ def main() -> None:
         rest = seconds - 60.0 * len(parts)
         if rest > 0:
             parts.append(synthesize_speech(rest, 44100, rng).samples)
-        write_wav(wav, Audio(np.concatenate(parts), 44100))
+        sf.write(wav, np.concatenate(parts), 44100)
         del parts
         say()
         say(
