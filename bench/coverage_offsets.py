@@ -18,12 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def coverage(truth: np.ndarray, samples: np.ndarray) -> float:
-    """Fraction of finite truth values inside [min, max] of the samples (axis 0)."""
-    ok = np.isfinite(truth)
-    inside = (truth >= samples.min(0)) & (truth <= samples.max(0))
-    return float(inside[ok].mean())
+from facedyn.scores import interval_coverage
 
 
 def main() -> None:
@@ -40,11 +35,15 @@ def main() -> None:
         t = min(truth.shape[0], samples.shape[1])
         samples, truth = samples[:, :t], truth[:t]
         n = samples.shape[0]
-        raw.append(coverage(truth, samples))
+        level = (n - 1) / (n + 1)  # the central interval that is the samples' [min, max]
+        scored = np.isfinite(truth).all(axis=-1)  # tracked points outside segments are NaN
+        raw.append(interval_coverage(truth, samples, level, scored))
         centred.append(
-            coverage(
+            interval_coverage(
                 truth - np.nanmean(truth, axis=0, keepdims=True),
                 samples - samples.mean(axis=1, keepdims=True),
+                level,
+                scored,
             )
         )
     if not raw:
