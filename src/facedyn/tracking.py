@@ -110,6 +110,8 @@ _CUT_FLOOR = 5.0
 _AUTO_WIN = (0.085, 9, 41)
 _AUTO_REFINE_WIN = (0.045, 7, 41)
 _AUTO_BLOCK = (0.03, 3, 9)
+_AUTO_FB = (0.004, 0.5, 3.0)
+_AUTO_SHIFT = (0.009, 1.0, 4.0)
 #: The face size of the automatic parameters is the side of the Haar face box. With landmarks
 #: it is this many times the brow-to-chin height (Haar side / height on the demo face and 8
 #: GRID training clips: 1.21-1.38, median 1.31).
@@ -130,8 +132,6 @@ _MOUTH_BAND = 0.02
 #: The landmark map is trusted at points this many face sizes inside the hull of the
 #: landmarks (the face mesh), not at its edge.
 _MAP_INSET = 0.03
-_AUTO_FB = (0.004, 0.5, 3.0)
-_AUTO_SHIFT = (0.009, 1.0, 4.0)
 #: Shi-Tomasi quality levels tried, strongest first, before the corner spacing is reduced.
 _QUALITY_STEPS = (0.01, 0.003, 0.001)
 #: The corner spacing starts at sqrt(mask area / (_SPACING_PACKING * max_points)) and shrinks
