@@ -133,6 +133,30 @@ def slurm_unavailable_reason() -> str | None:
     return _install_reason()
 
 
+def local_cluster_overrides(*, mem_mb: int, jobs: int) -> list[str]:
+    """Command-line overrides of ``profiles/slurm`` for the one-node test cluster.
+
+    The profile's placeholders (partition, account) are replaced, status checks start after
+    1 s, successful jobs keep their logs, and nothing is retried, so a failure shows at once.
+    """
+    return [
+        "--default-resources",
+        "slurm_partition=debug",
+        f"mem_mb={mem_mb}",
+        "runtime=10",
+        "--slurm-no-account",
+        "--slurm-init-seconds-before-status-checks",
+        "1",
+        "--slurm-keep-successful-logs",
+        "--latency-wait",
+        "5",
+        "--retries",
+        "0",
+        "--jobs",
+        str(jobs),
+    ]
+
+
 def run_snakemake(
     args: list[str], cwd: Path, env: dict[str, str], timeout_s: float
 ) -> subprocess.CompletedProcess[str]:

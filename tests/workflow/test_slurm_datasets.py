@@ -26,7 +26,12 @@ from conftest import (
     compare_runs,
     write_two_dataset_config,
 )
-from slurm_harness import LocalSlurm, run_snakemake, slurm_unavailable_reason
+from slurm_harness import (
+    LocalSlurm,
+    local_cluster_overrides,
+    run_snakemake,
+    slurm_unavailable_reason,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 PROFILE = REPO / "profiles" / "slurm"
@@ -70,21 +75,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
                 *base_args(work, config),
                 "--profile",
                 str(PROFILE),
-                # The profile's placeholders, replaced for the local cluster.
-                "--default-resources",
-                "slurm_partition=debug",
-                "mem_mb=1000",
-                "runtime=10",
-                "--slurm-no-account",
-                "--slurm-init-seconds-before-status-checks",
-                "1",
-                "--slurm-keep-successful-logs",
-                "--latency-wait",
-                "5",
-                "--retries",
-                "0",
-                "--jobs",
-                "8",
+                *local_cluster_overrides(mem_mb=1000, jobs=8),
                 *TWO_DATASET_TARGETS,
             ],
             work,
