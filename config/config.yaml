@@ -25,8 +25,8 @@ audio:
   n_coeffs: 256
   log_power: true
   u_dim: 4
-  lead_ms: 0
-  max_lead_ms: 200
+  lead_ms: null  # chosen with the horizon and n_det by leave-clips-out CV (0-400 ms)
+  max_lead_ms: 400
 
 split:
   kind: half

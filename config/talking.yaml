@@ -22,7 +22,7 @@ audio:
   n_coeffs: 256
   log_power: true
   u_dim: 4
-  lead_ms: 0
+  lead_ms: null  # chosen with the horizon and n_det by leave-clips-out CV (0-400 ms)
   features: periodogram
 
 split:

@@ -16,7 +16,12 @@ from sklearn.base import clone
 from facedyn import _subspace as ss
 from facedyn.errors import InsufficientDataError, InvalidSignalError, NotFittedError
 from facedyn.model import FacedynModel, load_model, save_model
-from facedyn.sysid import DecoupledSubspaceID, OrderCapWarning, StabilizationWarning
+from facedyn.sysid import (
+    DecoupledSubspaceID,
+    OrderCapWarning,
+    StabilizationWarning,
+    order_candidates,
+)
 
 T_LONG = 3000
 W = np.linspace(0.05, np.pi, 48)
@@ -263,7 +268,7 @@ def test_cross_validated_orders_on_many_clips(seed: int) -> None:
     assert (model.n_det_, model.n_stoch_) == (3, 3)
     for key in ("n_det", "n_stoch"):
         assert not sel[key]["at_cap"] and len(sel[key]["fold_best"]) == 5
-        assert len(sel[key]["scores"]) == sel[key]["max"] + 1
+        assert len(sel[key]["scores"]) == len(order_candidates(sel[key]["max"]))
     # a stable model required: unstable candidates are not scored, and it is all JSON
     stable = DecoupledSubspaceID(method="paper", stabilize=True).fit(us[:40], ys[:40])
     json.dumps(stable.order_selection_, allow_nan=False)

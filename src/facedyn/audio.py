@@ -117,14 +117,17 @@ class AudioParams:
         Use ``log(P + eps)`` instead of ``P`` (chosen by measurement, see the module docstring).
     u_dim : int, default 4
         Dimension of ``u(t)`` (principal components kept), as in the paper.
-    lead_ms : float or None, default 0.0
-        Audio-visual lead; ``u(t)`` uses audio at ``t + lead``. ``None`` estimates it from the
-        training frames with :func:`estimate_lead`, which needs a mouth-motion series. The
-        default is 0, not the estimate: the estimate is fragile (on the demo clip it picked
-        -92 ms and halved the deterministic fit) and the model's own dynamics absorb a lag;
-        every shipped config and measured result uses 0.
-    max_lead_ms : float, default 200.0
-        Search range +-``max_lead_ms`` of the automatic estimate.
+    lead_ms : float or None, default None
+        Look-ahead of the speech; ``u(t)`` uses audio at ``t + lead``. ``None``:
+        :func:`facedyn.synthesis.fit_face_model` chooses it from 0 to ``max_lead_ms`` together
+        with the horizon and ``n_det`` by leave-clips-out cross-validation of the deterministic
+        simulation (:mod:`facedyn.lookahead`); the stand-alone :func:`extract_features`
+        estimates it from a mouth-motion series with :func:`estimate_lead` (the lag of peak
+        energy correlation, which finds the immediate audio-visual lag of 0-40 ms, not the
+        look-ahead that predicts best).
+    max_lead_ms : float, default 400.0
+        Largest look-ahead the cross-validation tries (and the +- range of
+        :func:`estimate_lead`).
     features : {"periodogram", "logmel", "mfcc"}, default "periodogram"
         What the PCA reduces to ``u(t)``: the paper's ``n_coeffs`` periodogram bands, a log-mel
         filterbank of ``n_mels`` bands, or ``n_mfcc`` cepstra of that filterbank with their
@@ -141,8 +144,8 @@ class AudioParams:
     n_coeffs: int = 256
     log_power: bool = True
     u_dim: int = 4
-    lead_ms: float | None = 0.0
-    max_lead_ms: float = 200.0
+    lead_ms: float | None = None
+    max_lead_ms: float = 400.0
     features: str = "periodogram"
     n_mels: int = 40
     n_mfcc: int = 13

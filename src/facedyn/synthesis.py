@@ -40,7 +40,6 @@ from facedyn.audio import (
     AudioParams,
     AudioPCA,
     StreamingPeriodogram,
-    estimate_lead,
     frame_features,
     project,
 )
@@ -51,10 +50,11 @@ from facedyn.errors import (
     FacedynError,
 )
 from facedyn.ica import DynamicICA
+from facedyn.lookahead import choose_lookahead, lead_candidates
 from facedyn.media import Audio
 from facedyn.model import FacedynModel, load_model, register_component, save_model
 from facedyn.render import TextureRenderer, triangulate
-from facedyn.shape import ShapePCA, motion_energy
+from facedyn.shape import ShapePCA
 from facedyn.sysid import DecoupledSubspaceID
 from facedyn.tracking import TrackingParams, Tracks
 
@@ -93,8 +93,11 @@ class FitParams:
         Block rows of the subspace method (None: from the data length, at most
         ``horizon_seconds`` of frames).
     horizon_seconds : float
-        Longest automatic horizon, in seconds (0.2 s, about one syllable: 5 frames at 25 fps,
-        12 at 60 fps).
+        Longest automatic horizon, in seconds (0.8 s: 20 frames at 25 fps). With
+        ``horizon=None`` the horizon is chosen among 0.2, 0.4, 0.8 s (those the data support)
+        together with the look-ahead and ``n_det`` by leave-clips-out cross-validation
+        (:mod:`facedyn.lookahead`); 0.2 s, the earlier fixed value, kept the model's memory to
+        one syllable.
     method : {"paper", "refined"} or None
         Identification method (None: the default of
         :class:`facedyn.sysid.DecoupledSubspaceID`).
@@ -128,7 +131,7 @@ class FitParams:
     n_det: int | None = None
     n_stoch: int | None = None
     horizon: int | None = None
-    horizon_seconds: float = 0.2
+    horizon_seconds: float = 0.8
     method: str | None = None
     shape_components: int | None = None
     shape_variance: float = 0.99
@@ -374,6 +377,20 @@ def _log(progress: bool, msg: str) -> None:
         _logger.info("facedyn fit: %s", msg)
 
 
+def _horizons(params: FitParams, fps: float, ys: list[NDArray[np.float64]], m: int) -> list[int]:
+    """Candidate horizons (0.2, 0.4, 0.8 s ... up to ``horizon_seconds``) the data support:
+    at most the automatic rule's largest horizon for these sequences."""
+    from facedyn import _subspace
+    from facedyn.lookahead import horizon_candidates
+    from facedyn.sysid import _HORIZON_RATIO
+
+    cands = horizon_candidates(fps, params.horizon_seconds)
+    cap = _subspace.auto_horizon(
+        [y.shape[0] for y in ys], m, ys[0].shape[1], max(cands), _HORIZON_RATIO
+    )
+    return [h for h in cands if h <= cap] or [min(cands[0], cap)]
+
+
 def system_estimator(params: FitParams, fps: float, **overrides: Any) -> DecoupledSubspaceID:
     """The :class:`~facedyn.sysid.DecoupledSubspaceID` that :func:`fit_face_model` fits.
 
@@ -391,6 +408,8 @@ def system_estimator(params: FitParams, fps: float, **overrides: Any) -> Decoupl
         max_horizon=max(2, round(fps * params.horizon_seconds)),
         stabilize=True,
         output_weights="equal",
+        det_initial="rest",
+        order_rule="min",
     )
     if params.method is not None:
         kw["method"] = params.method
@@ -523,42 +542,72 @@ def fit_face_model(
         f"sequences, {n_filled / max(n_samples, 1):.1%} of the samples filled from neighbours",
     )
 
-    # speech: lead, periodograms, basis
-    if audio_params.lead_ms is None:
-        leads = []
-        for q, p in zip(seqs, pts, strict=True):
-            c = clips[q.clip]
-            leads.append(
-                estimate_lead(
-                    c.audio.samples,
-                    c.audio.rate,
-                    fps,
-                    motion_energy(p),
-                    audio_params.max_lead_ms,
-                    start_frame=q.start,
-                    window_ms=audio_params.window_ms,
+    # speech: features at a lead, their basis; the look-ahead, horizon and n_det by CV
+    feature_cache: dict[tuple[int, float], NDArray[np.float64]] = {}
+
+    def features_at(lead_ms: float) -> list[NDArray[np.float64]]:
+        out = []
+        for q in seqs:
+            key = (q.clip, float(lead_ms))
+            if key not in feature_cache:
+                c = clips[q.clip]
+                # the frames this clip trains on (a sound a little shorter than the video is fine)
+                n = max(r.stop for r in seqs if r.clip == q.clip)
+                feature_cache[key] = frame_features(
+                    c.audio.samples, c.audio.rate, fps, n, audio_params, float(lead_ms)
                 )
-            )
-        lead = float(np.median(leads))
-        lead_estimated = True
+            out.append(feature_cache[key][q.start : q.stop])
+        return out
+
+    def inputs_at(lead_ms: float) -> list[NDArray[np.float64]]:
+        Ps = features_at(lead_ms)
+        basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))
+        return [basis.transform(P) for P in Ps]
+
+    choice = None
+    horizon, n_det = params.horizon, params.n_det
+    if audio_params.lead_ms is None or params.horizon is None:
+        leads = (
+            lead_candidates(fps, audio_params.max_lead_ms)
+            if audio_params.lead_ms is None
+            else [float(audio_params.lead_ms)]
+        )
+        hs = [params.horizon] if params.horizon is not None else _horizons(params, fps, ys, audio_params.u_dim)
+        choice = choose_lookahead(
+            inputs_at,
+            ys,
+            lambda h: system_estimator(
+                params, fps, horizon=int(h), n_det=None, order_criterion="cv"
+            ),
+            leads,
+            hs,
+            n_det=params.n_det,
+            progress=(lambda msg: _log(progress, f"look-ahead: {msg}")) if progress else None,
+        )
+        if choice.horizon is not None:
+            horizon, n_det = choice.horizon, choice.n_det
+        lead = float(choice.lead_ms)
+        for what, hit in choice.at_bound.items():
+            if hit:
+                _logger.warning(
+                    "facedyn fit: the chosen %s is the largest candidate (a bound, not a "
+                    "count); see model.json's lookahead table",
+                    what,
+                )
+        _log(
+            progress,
+            f"look-ahead {lead:.0f} ms, horizon {horizon}, n_det {n_det} by leave-clips-out "
+            f"CV{' (' + choice.reason + ')' if choice.reason else ''}",
+        )
     else:
-        lead, lead_estimated = float(audio_params.lead_ms), False
-    periodograms: dict[int, NDArray[np.float64]] = {}
-    Ps = []
-    for q in progress_iter(seqs, "speech features", unit="sequence", enabled=progress):
-        c = clips[q.clip]
-        if q.clip not in periodograms:
-            # the frames this clip trains on (a sound a little shorter than the video is fine)
-            n = max(r.stop for r in seqs if r.clip == q.clip)
-            periodograms[q.clip] = frame_features(
-                c.audio.samples, c.audio.rate, fps, n, audio_params, lead
-            )
-        Ps.append(periodograms[q.clip][q.start : q.stop])
+        lead = float(audio_params.lead_ms)
+    lead_estimated = choice is not None and audio_params.lead_ms is None
+    Ps = features_at(lead)
     basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))
     us = [basis.transform(P) for P in Ps]
     _log(progress, f"speech basis: u_dim = {audio_params.u_dim}, lead {lead:.1f} ms")
 
-    system = system_estimator(params, fps).fit(us, ys)
+    system = system_estimator(params, fps, horizon=horizon, n_det=n_det).fit(us, ys)
     _log(
         progress,
         f"decoupled model: n_det = {system.n_det_}, n_stoch = {system.n_stoch_}, horizon "
@@ -592,6 +641,7 @@ def fit_face_model(
         "lead_estimated": lead_estimated,
         "corrections": list(getattr(system, "corrections_", [])),
         "order_selection": system.order_selection_,
+        "lookahead": None if choice is None else choice.as_dict(),
         "fit_seconds": round(time.perf_counter() - t0, 3),
         "videos": [str(c.video) if c.video else "" for c in clips],
     }

@@ -34,7 +34,14 @@ from facedyn.errors import (
     InvalidSignalError,
 )
 
-__all__ = ["METHODS", "DecoupledSubspaceID", "OrderCapWarning", "StabilizationWarning"]
+__all__ = [
+    "METHODS",
+    "DecoupledSubspaceID",
+    "OrderCapWarning",
+    "StabilizationWarning",
+    "order_candidates",
+    "rest_state",
+]
 
 Array = NDArray[np.float64]
 #: the two identification methods: the paper's steps, and those steps + PEM refinement
@@ -183,6 +190,21 @@ class DecoupledSubspaceID(BaseEstimator):
         :func:`facedyn.synthesis.fit_face_model` passes ``"equal"``, its shape coordinates
         are pixels in an orthonormal basis, so their squared error is the squared point
         error in pixels that the model is judged by).
+
+    det_initial : {"fitted", "rest"}, default "fitted"
+        How a sequence's deterministic state starts and where its level comes from when the
+        model is used on a new sequence, and so how ``"cv"`` scores a held-out unit:
+        ``"fitted"`` fits the unit's offset on the unit itself (and, for a block inside a
+        sequence, its state on the samples before it); ``"rest"`` scores it exactly as
+        synthesis of a new clip runs, the state at rest for the unit's first input,
+        ``x0 = (I - A_d)^{-1} B_d u(0)``, and the level of a typical training sequence (the
+        length-weighted mean of the fold's fitted offsets), nothing fitted on the held-out
+        samples. :func:`facedyn.synthesis.fit_face_model` passes ``"rest"``.
+    order_rule : {"one_se", "min"}, default "one_se"
+        How ``"cv"`` turns held-out errors into an order: the smallest order within one
+        standard error of the best (Breiman et al.), or the best itself. The face model uses
+        ``"min"``: it is judged by its prediction error on new clips, and on GRID s1 the
+        one-standard-error rule kept ``n_det = 1`` where the folds' own minima were 1-8.
 
     Attributes
     ----------
@@ -350,6 +372,8 @@ class DecoupledSubspaceID(BaseEstimator):
         refine_steps: int = 5,
         cv_folds: int = 5,
         output_weights: str = "standardized",
+        det_initial: str = "fitted",
+        order_rule: str = "one_se",
     ) -> None:
         self.n_det = n_det
         self.n_stoch = n_stoch
@@ -367,6 +391,8 @@ class DecoupledSubspaceID(BaseEstimator):
         self.refine_steps = refine_steps
         self.cv_folds = cv_folds
         self.output_weights = output_weights
+        self.det_initial = det_initial
+        self.order_rule = order_rule
 
     # ------------------------------------------------------------------ validation
     @staticmethod
@@ -393,6 +419,14 @@ class DecoupledSubspaceID(BaseEstimator):
         if self.output_weights not in ("standardized", "equal"):
             raise InvalidSignalError(
                 f"output_weights must be 'standardized' or 'equal', got {self.output_weights!r}"
+            )
+        if self.det_initial not in ("fitted", "rest"):
+            raise InvalidSignalError(
+                f"det_initial must be 'fitted' or 'rest', got {self.det_initial!r}"
+            )
+        if self.order_rule not in ("one_se", "min"):
+            raise InvalidSignalError(
+                f"order_rule must be 'one_se' or 'min', got {self.order_rule!r}"
             )
         if self.stabilize not in (True, False, "auto"):
             raise InvalidSignalError(
@@ -430,8 +464,14 @@ class DecoupledSubspaceID(BaseEstimator):
 
     def _max_orders(self, s: int, P: int, m: int, p: int) -> tuple[int, int]:
         inst = P * m if self._instruments() == "inputs" else P * (m + p)
-        cap = 20 if self.max_order is None else int(self.max_order)
-        return min((s - 1) * p, inst, cap), min((s - 1) * p, s * p, cap)
+        if self.max_order is None:
+            # no cap tied to the output dimension: 20, or three per output when there are
+            # more outputs (a stochastic order equal to the number of shape coordinates was
+            # a bound on GRID, not a count); the horizon's limits stay
+            cap_d, cap_s = 20, max(20, 3 * p)
+        else:
+            cap_d = cap_s = int(self.max_order)
+        return min((s - 1) * p, inst, cap_d), min((s - 1) * p, s * p, cap_s)
 
     def _need_windows(self, s: int, P: int, m: int, p: int) -> int:
         # the Gram matrices used must be nonsingular: rows U_f, U_p, (Y_p), Y_f (steps 1-2)
@@ -587,6 +627,64 @@ class DecoupledSubspaceID(BaseEstimator):
         self.innovation_cov_ = 0.5 * (E.T @ E + (E.T @ E).T) / E.shape[0]
         self._set_nuisance(zs)  # offsets relative to their mean; e unchanged
         return self
+
+    def deterministic_cv(
+        self, u: ArrayLike | Sequence[ArrayLike], y: ArrayLike | Sequence[ArrayLike]
+    ) -> dict[str, Any]:
+        """Leave-units-out cross-validation of the deterministic simulation at this
+        estimator's horizon, for every candidate ``n_det`` (steps 1-2 per fold).
+
+        What ``order_criterion="cv"`` computes for ``n_det``, returned instead of acted on, so
+        that a caller can choose settings outside the estimator (the speech look-ahead and
+        the horizon: :func:`facedyn.lookahead.choose_lookahead`) on the same held-out
+        errors, unit by unit.
+
+        Returns
+        -------
+        dict
+            ``orders`` (candidates), ``ss`` and ``dof`` (ndarray of shape (n_orders,
+            n_units): held-out weighted squared error and its count), ``admissible``
+            (bool per order), ``score`` (pooled ``ss / dof`` per order, NaN where not
+            admissible), ``units`` (``"sequences"`` or ``"blocks"``), ``horizon``,
+            ``max_order``.
+
+        Raises
+        ------
+        InsufficientDataError
+            Too few sequences or windows for a cross-validation at this horizon.
+        """
+        us, _ = _as_list(u, "u")
+        ys, _ = _as_list(y, "y")
+        _check_pairs(us, ys)
+        s, P = self._params(us, ys)
+        self._check_data(us, ys, s, P)
+        m, p = us[0].shape[1], ys[0].shape[1]
+        if self.center:
+            um, ym = np.concatenate(us).mean(axis=0), np.concatenate(ys).mean(axis=0)
+            us, ys = [a - um for a in us], [b - ym for b in ys]
+        crit, units = self._criterion(us, ys, s, P, m, p)
+        if crit != "cv":
+            raise InsufficientDataError(
+                f"deterministic_cv needs a cross-validation; the data give criterion {crit!r}"
+                f" at horizon {s} (too few sequences or windows per fold)"
+            )
+        self.corrections_ = []
+        sel = _Selection(self, us, ys, s, P, crit, units)
+        svd = sel.det_svd(sel.det_gram_all())
+        md, _ = self._max_orders(s, P, m, p)
+        cands = order_candidates(md)
+        ss, dof, ok = sel.det_cv(svd, cands)
+        score = ss.sum(axis=1) / dof.sum(axis=1)
+        return {
+            "orders": cands,
+            "ss": ss,
+            "dof": dof,
+            "admissible": ok,
+            "score": np.where(ok, score, np.nan),
+            "units": units[3],
+            "horizon": s,
+            "max_order": md,
+        }
 
     def _criterion(self, us, ys, s: int, P: int, m: int, p: int):
         """The criterion to use and, for ``"cv"``, its units (sequences, or contiguous blocks
@@ -959,18 +1057,32 @@ class _Selection:
         B, D, x0s, cs = fit if fit is not None else self._bd(A, C, us, ys)[0]
         return A, B, C, D, x0s, cs
 
-    def det_residuals(self, mdl, idx) -> list[tuple[float, int, Array]]:
+    def det_residuals(self, mdl, idx, level=None) -> list[tuple[float, int, Array, int]]:
         """Held-out output errors of a deterministic model on the CV units ``idx``.
 
-        A whole sequence is simulated from rest (what the model predicts for a new sequence
-        from its input alone). A block ``[a, b)`` inside a sequence is simulated from the
-        state at ``a - w`` fitted by least squares on the ``w`` samples before the block
-        (``w = 2 s``: past data, never the held-out samples), so neither the start-up
-        transient nor the drift of an unstable model over the preceding blocks enters its
-        error. The unit's offset is fitted on it (the same ``p`` parameters for every order).
-        Returns ``(weighted SS, dof, y_s)`` per unit, ``y_s`` from the start of the
-        simulation to the end of the unit, and the unit's first sample in it."""
+        With ``det_initial="fitted"``: a whole sequence is simulated from zero; a block
+        ``[a, b)`` inside a sequence from the state at ``a - w`` fitted by least squares on the
+        ``w = 2 s`` samples before it (past data, never the held-out samples); the unit's
+        offset is fitted on it (the same ``p`` parameters for every order).
+
+        With ``det_initial="rest"``: every unit is scored as synthesis of a new clip runs,
+        from the state at rest for its first input and at ``level`` (the fold's typical
+        offset, fitted on its training units): nothing is fitted on the held-out samples.
+
+        Returns ``(weighted SS, dof, y_s, first)`` per unit: ``y_s`` the residual from the start
+        of the simulation to the end of the unit, ``first`` the unit's first sample in it."""
         A, B, C, D = mdl
+        if self.est.det_initial == "rest":
+            out = []
+            lev = np.zeros(self.p) if level is None else np.asarray(level, float)
+            for k in idx:
+                u, y = self.cus[k], self.cys[k]
+                with np.errstate(all="ignore"):
+                    x0 = rest_state(A, B, u[0])
+                    r = y - lev - _ss.simulate(A, B, C, D, u, x0)
+                    ss = float(np.sum(r**2 * self.w))
+                out.append((ss if np.isfinite(ss) else np.inf, u.shape[0] * self.p, r, 0))
+            return out
         w = 2 * self.s
         out = []
         for k in idx:
@@ -990,13 +1102,38 @@ class _Selection:
             out.append((ss if np.isfinite(ss) else np.inf, dof, r, a - t0))
         return out
 
+    @staticmethod
+    def fold_level(us_tr, cs) -> Array:
+        """The level of a typical training unit of a fold: its offsets' length-weighted mean
+        (what synthesis of a new clip uses, ``y_mean_``)."""
+        w = np.asarray([u.shape[0] for u in us_tr], float)
+        return np.sum(w[:, None] * np.asarray(cs), axis=0) / w.sum()
+
+    def det_cv(self, svd, cands) -> tuple[Array, Array, np.ndarray]:
+        """Held-out SS and dof of every candidate order on every CV unit (and which
+        candidates are admissible): the deterministic part of the ``"cv"`` criterion."""
+        ok = self.admissible([_ss.spectral_radius(self.det_ac(svd, n)[0]) for n in cands])
+        ss = np.zeros((len(cands), self.Kc))
+        dof = np.ones((len(cands), self.Kc))
+        for f in range(self.folds):
+            fsvd, us_tr, ys_tr, te = self.fold_data(f)
+            for i, n in enumerate(cands):
+                if not ok[i]:
+                    continue
+                A, B, C, D, _x0s, cs = self.det_model(fsvd, n, us_tr, ys_tr, candidate=True)
+                lev = self.fold_level(us_tr, cs)
+                res = self.det_residuals((A, B, C, D), te, lev)
+                for k, (a, b, *_) in zip(te, res, strict=True):
+                    ss[i, k], dof[i, k] = a, b
+        return ss, dof, ok
+
     def det_order(self, svd, mx: int) -> tuple[int, dict]:
-        cands = range(mx + 1)
+        cands = order_candidates(mx) if self.criterion == "cv" else list(range(mx + 1))
         if self.criterion == "svc":
             n = _ss.svc_order(svd[2], svd[3], self.est.order_penalty * (self.m + self.p), mx)
             return n, {"best": n}
-        ok = self.admissible([_ss.spectral_radius(self.det_ac(svd, n)[0]) for n in cands])
         if self.criterion in ("aic", "bic"):
+            ok = self.admissible([_ss.spectral_radius(self.det_ac(svd, n)[0]) for n in cands])
             scores = []
             N = sum(u.shape[0] for u in self.us)
             for n in cands:
@@ -1008,17 +1145,8 @@ class _Selection:
                 scores.append(N * _logdet(R) + self._ic_penalty(N) * dof)
             return self._ic(scores, ok)
         # cross-validation over units
-        ss = np.zeros((len(cands), self.Kc))
-        dof = np.ones((len(cands), self.Kc))
-        for f in range(self.folds):
-            fsvd, us_tr, ys_tr, te = self.fold_data(f)
-            for i, n in enumerate(cands):
-                if not ok[i]:
-                    continue
-                mdl = self.det_model(fsvd, n, us_tr, ys_tr, candidate=True)[:4]
-                for k, (a, b, *_) in zip(te, self.det_residuals(mdl, te), strict=True):
-                    ss[i, k], dof[i, k] = a, b
-        return self._one_se(ss, dof, ok)
+        ss, dof, ok = self.det_cv(svd, cands)
+        return self._one_se(ss, dof, ok, cands)
 
     @staticmethod
     def _ic(scores: list[float], ok: np.ndarray) -> tuple[int, dict]:
@@ -1029,25 +1157,33 @@ class _Selection:
             info["inadmissible"] = [int(i) for i in np.flatnonzero(~ok)]
         return n, info
 
-    def _one_se(self, ss, dof, ok) -> tuple[int, dict]:
+    def _one_se(self, ss, dof, ok, cands=None) -> tuple[int, dict]:
+        cands = list(range(ss.shape[0])) if cands is None else list(cands)
         idx = np.flatnonzero(ok)
         j, jbest, sc = _ss.one_se_order(ss[idx], dof[idx])
+        if self.est.order_rule == "min":
+            j = jbest
         score = np.full(ss.shape[0], np.nan)
         score[idx] = sc
         fold_best = []
         for f in range(self.folds):
             te = self.fold_of == f
             fold_best.append(
-                int(idx[np.argmin(ss[idx][:, te].sum(axis=1) / dof[idx][:, te].sum(axis=1))])
+                cands[
+                    int(idx[np.argmin(ss[idx][:, te].sum(axis=1) / dof[idx][:, te].sum(axis=1))])
+                ]
             )
         info = {
-            "best": int(idx[jbest]),
+            "best": cands[int(idx[jbest])],
+            "rule": self.est.order_rule,
             "scores": _finite(score),
             "fold_best": fold_best,
         }
+        if cands != list(range(len(cands))):
+            info["orders"] = [int(c) for c in cands]
         if not ok.all():
-            info["inadmissible"] = [int(i) for i in np.flatnonzero(~ok)]
-        return int(idx[j]), info
+            info["inadmissible"] = [cands[int(i)] for i in np.flatnonzero(~ok)]
+        return cands[int(idx[j])], info
 
     # ------------------------------------------------------------ step 3
     @staticmethod
@@ -1149,7 +1285,7 @@ class _Selection:
         return out
 
     def stoch_order(self, ssvd, mx: int, n_det: int, yss: list[Array]) -> tuple[int, dict]:
-        cands = range(mx + 1)
+        cands = order_candidates(mx) if self.criterion == "cv" else list(range(mx + 1))
         if self.criterion == "svc":
             n = _ss.svc_order(ssvd[3], ssvd[5], self.est.order_penalty * 2 * self.p, mx)
             return n, {"best": n}
@@ -1169,7 +1305,9 @@ class _Selection:
             A, B, C, D, x0s, cs = self.det_model(fsvd, n_det, us_tr, ys_tr, candidate=True)
             yss_tr = self.stochastic_component((A, B, C, D), us_tr, ys_tr, x0s, cs)
             yss_te, starts = [], []
-            for k, (_, b, ysk, a) in zip(te, self.det_residuals((A, B, C, D), te), strict=True):
+            lev = self.fold_level(us_tr, cs)
+            res = self.det_residuals((A, B, C, D), te, lev)
+            for k, (_, b, ysk, a) in zip(te, res, strict=True):
                 dof[:, k] = b
                 yss_te.append(ysk)
                 starts.append(a)
@@ -1182,7 +1320,7 @@ class _Selection:
                 for k, e, a in zip(te, es, starts, strict=True):
                     v = float(np.sum(e[a:] ** 2 * self.w))
                     ss[i, k] = v if np.isfinite(v) else np.inf
-        return self._one_se(ss, dof, ok)
+        return self._one_se(ss, dof, ok, cands)
 
     def _ic_penalty(self, N: int) -> float:
         """Penalty per free parameter: 2 (Akaike) or log N (Schwarz), times order_penalty."""
@@ -1192,6 +1330,24 @@ class _Selection:
     def _residual_cov(es: list[Array]) -> Array:
         E = np.concatenate(es)
         return E.T @ E / E.shape[0]
+
+
+def rest_state(A: Array, B: Array, u0: Array) -> Array:
+    """The state at rest for a constant input ``u0``: ``x = (I - A)^{-1} B u0`` (A stable)."""
+    n = A.shape[0]
+    if not n:
+        return np.zeros(0)
+    return np.linalg.solve(np.eye(n) - A, B @ np.asarray(u0, float))
+
+
+def order_candidates(mx: int) -> list[int]:
+    """The orders a criterion scores: every order up to 20, then a sparser grid up to ``mx``
+    (and ``mx`` itself), so that large caps stay affordable."""
+    grid = list(range(min(mx, 20) + 1))
+    grid += [k for k in (24, 28, 32, 40, 48, 56, 64, 80, 96, 128, 160, 192, 256) if 20 < k < mx]
+    if mx > 20:
+        grid.append(mx)
+    return grid
 
 
 def _logdet(R: Array) -> float:

@@ -257,14 +257,14 @@ properties:
         type: [number, "null"]
         minimum: -500
         maximum: 500
-        description: Audio-visual lead in ms (u(t) from audio at t + lead); null (auto) estimates it on training data (see config/README.md before using it).
-        default: 0.0
+        description: Look-ahead of the speech in ms (u(t) from audio at t + lead, in identification and synthesis); null chooses it from 0 to max_lead_ms together with the horizon and n_det by leave-clips-out cross-validation of the deterministic simulation (facedyn.lookahead).
+        default: null
       max_lead_ms:
         type: number
         minimum: 0
         maximum: 1000
-        description: Largest lead searched by the automatic estimate, ms.
-        default: 200.0
+        description: Largest look-ahead the cross-validation tries, ms (candidates in whole frames from 0, at most 11).
+        default: 400.0
       features:
         enum: [periodogram, logmel, mfcc]
         description: "What the PCA reduces to u(t): periodogram (the paper's n_coeffs bands), logmel (n_mels log-mel bands of the same window) or mfcc (n_mfcc cepstra of those bands with deltas and delta-deltas)."
@@ -319,14 +319,14 @@ properties:
         type: [integer, "null"]
         minimum: 2
         maximum: 60
-        description: Block rows of the subspace method (past and future horizon); null = from the data length, at most horizon_seconds of frames.
+        description: Block rows of the subspace method (past and future horizon); null = chosen among 0.2, 0.4, 0.8 s ... up to horizon_seconds (those the data support) with the look-ahead and n_det by leave-clips-out cross-validation.
         default: null
       horizon_seconds:
         type: number
         exclusiveMinimum: 0
         maximum: 10
-        description: Longest automatic horizon in seconds (0.2 s is 5 frames at 25 fps, 12 at 60 fps).
-        default: 0.2
+        description: Longest horizon the cross-validation tries, in seconds (0.8 s is 20 frames at 25 fps).
+        default: 0.8
       method:
         enum: [paper, refined, null]
         description: Identification method, paper (steps 1-5 of section 4.1) or refined (+ prediction-error refinement); null = the package default (refined).
