@@ -19,7 +19,9 @@ import pandas as pd
 #: Table columns: (metric, header); every cell is "value [95 % interval]".
 COLUMNS = (
     ("rmse_px", "RMSE (px)"),
+    ("rmse_motion_px", "RMSE motion (px)"),
     ("energy_score", "energy score"),
+    ("energy_score_motion", "energy score motion"),
     ("variogram_score", "variogram score"),
     ("coverage_90", "90 % coverage"),
     ("aperture_corr", "aperture corr."),

@@ -85,6 +85,8 @@ _LABELS = {
     "aperture_rmse_px": "mouth-aperture RMS error (px)",
     "velocity_error_px": "velocity error (px/frame)",
     "energy_score": "energy score (px)",
+    "rmse_motion_px": "RMS error of the motion about each clip's mean (px)",
+    "energy_score_motion": "energy score of the motion about each clip's mean (px)",
     "n_det": "deterministic order $n_d$",
     "n_stoch": "stochastic order $n_s$",
     "u_dim": "speech inputs $m$",

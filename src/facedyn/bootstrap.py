@@ -45,10 +45,12 @@ __all__ = ["READINGS", "REPORTED", "SENSE", "TRUTH", "PairedBootstrap", "compare
 SENSE: dict[str, str | float] = {
     "rmse_px": "lower",
     "rmse_norm": "lower",
+    "rmse_motion_px": "lower",
     "lmd_px": "lower",
     "lve_px2": "lower",
     "velocity_error_px": "lower",
     "energy_score": "lower",
+    "energy_score_motion": "lower",
     "variogram_score": "lower",
     "coverage_50": 0.5,
     "coverage_90": 0.9,

@@ -40,6 +40,7 @@ __all__ = [
     "mouth_width",
     "normalized_rmse",
     "per_point_error",
+    "remove_time_mean",
     "rmse_px",
     "series_correlation",
     "step_mask",
@@ -182,6 +183,44 @@ def rmse_px(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None) -
     if not m.any():
         raise _no_samples("rmse_px")
     return float(np.sqrt(np.mean(np.sum((t - s) ** 2, axis=2)[m])))
+
+
+def remove_time_mean(points: ArrayLike, mask: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Each coordinate of each point minus its own time mean over the scored samples, px.
+
+    Parameters
+    ----------
+    points : array_like of shape (T, l, 2) or (S, T, l, 2)
+        A motion (the truth, unscored samples may hold anything finite) or ``S`` samples of
+        one; each sample is centred on its own mean.
+    mask : array_like of bool, shape (T, l), optional
+        Samples over which the mean is taken (default all); a point with no scored sample
+        is left as it is (it is never scored).
+
+    Returns
+    -------
+    ndarray of the shape of ``points``
+        The motion about its mean shape: what the speech can explain. The RMSE of two
+        centred motions (``rmse_motion_px``) is blind to a constant offset of the whole clip,
+        which a model of speech cannot know.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    one = p.ndim == 3
+    if one:
+        p = p[None]
+    if p.ndim != 4 or p.shape[3] != 2:
+        raise InvalidSignalError(
+            f"points must have shape (n_frames, n_points, 2) or (n_samples, n_frames, "
+            f"n_points, 2), got {np.shape(points)}."
+        )
+    m = _mask(mask, p.shape[1:3])
+    w = m[None, :, :, None].astype(np.float64)
+    n = w.sum(axis=1, keepdims=True)
+    mean = np.where(
+        n > 0, np.sum(np.where(w > 0, p, 0.0), axis=1, keepdims=True) / np.maximum(n, 1), 0.0
+    )
+    out = p - mean
+    return out[0] if one else out
 
 
 def mouth_width(points_ref: ArrayLike, mouth_idx: ArrayLike) -> float:

@@ -63,6 +63,7 @@ from facedyn.metrics import (
     lmd,
     mouth_points,
     mouth_width,
+    remove_time_mean,
     rmse_px,
     series_correlation,
     step_mask,
@@ -80,6 +81,7 @@ __all__ = [
     "evaluate_split",
     "fit_baselines",
     "half_split_units",
+    "score_methods",
 ]
 
 
@@ -154,10 +156,12 @@ COLUMNS = (
     "scored_frames",
     "rmse_px",
     "rmse_norm",
+    "rmse_motion_px",
     "lmd_px",
     "lve_px2",
     "velocity_error_px",
     "energy_score",
+    "energy_score_motion",
     "variogram_score",
     "coverage_50",
     "coverage_90",
@@ -313,7 +317,11 @@ class Evaluation:
         ``mouth_idx``, ``mouth_width_px``, ``fps``, ``n_train``, ``n_test``, ``excluded``
         (filled samples and frames outside the segments that were not scored), ``seed``,
         ``samples``, ``skipped`` (method -> why), ``undefined`` (NaN metrics and why),
-        ``baselines`` (what each chose), ``facedyn_version``.
+        ``baselines`` (what each chose), ``facedyn_version``; calibration by frame index of
+        the sampled methods: ``coverage_by_frame`` (coverage of every frame ``t`` of the
+        part, per level, and the coordinates scored on it, to pool frame ``t`` over clips)
+        and ``pit_by_frame`` (PIT histograms of the first, second and last third of the
+        frames; see :func:`facedyn.scores.coverage_by_frame`, :func:`~facedyn.scores.pit_by_frame`).
     """
 
     table: pd.DataFrame
@@ -366,9 +374,20 @@ class _Context:
         up, lo = (mask[:, i].mean(axis=1) for i in self.lips)
         return (up >= 0.5) & (lo >= 0.5)
 
-    def aperture(self, points: NDArray, mask: NDArray) -> NDArray[np.float64]:
-        """Aperture per frame (T,), from the lip points the truth measured on that frame
-        (the same subset for truth and synthesis), NaN where undefined."""
+    def aperture(self, points: NDArray, mask: NDArray | None = None) -> NDArray[np.float64]:
+        """Aperture per frame (T,).
+
+        With ``mask`` (the truth): from the lip points measured on each frame, NaN where
+        undefined (:meth:`aperture_frames`). Without (a method's motion, which has every point
+        on every frame): from all of its lip points on every frame. The truth's mask must not
+        choose the points of a synthesized aperture: averaging a constant shape over the lip
+        points the truth happened to measure gives it a time-varying aperture that follows
+        the tracker's dropouts (on GRID s1 the mean shape scored r = 0.6 that way).
+        """
+        if mask is None:
+            if self.lips is None:
+                return lip_aperture(points, self.mouth_idx)
+            return lip_aperture(points, upper_idx=self.lips[0], lower_idx=self.lips[1])
         ok = self.aperture_frames(mask)
         if self.lips is None:
             ap = lip_aperture(points, self.mouth_idx)
@@ -413,6 +432,7 @@ def _score_unit(
     T = truth.shape[0]
     nperseg = ctx.nperseg
     filled = np.where(mask[:, :, None], np.nan_to_num(truth), 0.0)
+    filled_motion = remove_time_mean(filled, mask)
     ap_ok = ctx.aperture_frames(mask)
     ap_truth = ctx.aperture(filled, mask)
     f_ap, psd_ap_truth = _aperture_spectrum(np.nan_to_num(ap_truth), ap_ok, ctx.fps, nperseg)
@@ -422,7 +442,6 @@ def _score_unit(
     rows, undefined = [], {}
     details: dict[str, Any] = {"freqs": f_ap, "aperture": {}, "velocity": {}, "pit": {}}
     scored_frames = int(mask.any(axis=1).sum())
-    every = np.ones_like(mask)
     for name, smp in samples.items():
         notes: list[str] = []
         S = smp.shape[0]
@@ -430,6 +449,7 @@ def _score_unit(
             k: []
             for k in (
                 "rmse_px",
+                "rmse_motion_px",
                 "lmd_px",
                 "lve_px2",
                 "velocity_error_px",
@@ -442,22 +462,26 @@ def _score_unit(
             )
         }
         aps = []
-        for s in smp:
+        smp_motion = remove_time_mean(smp, mask)
+        for s, s_motion in zip(smp, smp_motion, strict=True):
             per["rmse_px"].append(rmse_px(filled, s, mask))
+            per["rmse_motion_px"].append(rmse_px(filled_motion, s_motion, mask))
             per["lmd_px"].append(lmd(filled, s, ctx.mouth_idx, mask))
             per["lve_px2"].append(lip_vertex_error(filled, s, ctx.mouth_idx, mask))
             per["velocity_error_px"].append(
                 velocity_error(filled, s, mask) if T >= 2 and step_mask(mask).any() else math.nan
             )
-            ap = ctx.aperture(s, mask)
+            # a method's own aperture (every lip point, every frame), compared on the frames
+            # where the truth's is defined; the truth's from the lip points it measured
+            own = ap_truth if name == "truth" else ctx.aperture(s)
+            ap = np.where(ap_ok, own, np.nan)
             aps.append(ap)
             per["aperture_corr"].append(series_correlation(ap_truth, ap))
             per["aperture_corr_landmarks"].append(
                 series_correlation(lm_open, ap) if lm_open is not None else math.nan
             )
             per["increment_kurtosis"].append(increment_kurtosis(s, mask) if T >= 3 else math.nan)
-            # the synthesized motion has every point on every frame
-            series = ap_truth if name == "truth" else ctx.aperture(s, every)
+            series = own  # the synthesized motion has every point on every frame
             try:
                 if not np.all(np.isfinite(series)):
                     raise InvalidSignalError("aperture undefined on some frames")
@@ -476,6 +500,8 @@ def _score_unit(
         out["rmse_norm"] = out["rmse_px"] / ctx.width
         es = scores.energy_score(filled, smp, mask)
         out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
+        es = scores.energy_score(filled_motion, smp_motion, mask)
+        out["energy_score_motion"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
         vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
         out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
         out["coverage_50"] = scores.interval_coverage(filled, smp, 0.5, mask)
@@ -640,17 +666,51 @@ def evaluate_split(
     """
     from facedyn.synthesis import Synthesizer
 
+    tep, mask, trp = _checked(model.n_points, train, test)
+    S = int(params.samples)
+    T = tep.shape[0]
+    test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
+    if include_baselines:
+        fitted, skipped = baselines or fit_baselines(model, train, params)
+        skipped = dict(skipped)
+    else:
+        fitted, skipped = {}, {"baselines": "include_baselines=False"}
+    samples: dict[str, NDArray[np.float64]] = {
+        "truth": np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)[None]
+    }
+    samples.update(_baseline_samples(model, fitted, test_u, S, seed, skipped))
+    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
+        tra = Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T)
+        samples[mode] = np.asarray(tra.points, dtype=np.float64)
+    samples = {m: samples[m] for m in METHODS if m in samples}
+    ev = score_methods(
+        samples,
+        trp,
+        test,
+        fps=float(model.fps),
+        window_ms=model.audio_params.window_ms,
+        params=params,
+        seed=seed,
+        n_mouth=n_mouth,
+    )
+    return dataclasses.replace(ev, meta=_split_meta(ev.meta, model, train, fitted, skipped, seed))
+
+
+def _checked(
+    n_points: int, train: TrainingSet, test: TestPart
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[NDArray[np.float64]]]:
+    """Test points, scored samples and training points, checked against the model's points."""
     tep = np.asarray(test.points, dtype=np.float64)
     mask = np.asarray(test.mask, bool) & np.isfinite(tep).all(axis=2)
-    if tep.shape[1] != model.n_points:
+    if tep.shape[1] != n_points:
         raise InvalidSignalError(
-            f"the model has {model.n_points} points but the test points have {tep.shape[1]}; "
+            f"the model has {n_points} points but the test points have {tep.shape[1]}; "
             "select the model's point_ids from the tracks."
         )
     trp = [_points(p, f"training points[{k}]") for k, p in enumerate(train.points)]
-    if any(p.shape[1] != model.n_points for p in trp):
+    if any(p.shape[1] != n_points for p in trp):
         raise InvalidSignalError(
-            f"the model has {model.n_points} points but the training points have "
+            f"the model has {n_points} points but the training points have "
             f"{sorted({p.shape[1] for p in trp})}."
         )
     if not mask.any():
@@ -658,34 +718,25 @@ def evaluate_split(
             "no test sample is measured (every sample is filled or outside the tracked "
             "segments); there is nothing to score on this clip."
         )
-    S = int(params.samples)
-    fps = float(model.fps)
-    T = tep.shape[0]
-    allp = np.concatenate(trp)
-    mouth_idx = mouth_points(allp.mean(axis=0), min(n_mouth, model.n_points), train_points=allp)
-    vs_idx = None
-    if params.variogram_points is not None and params.variogram_points < model.n_points:
-        vs_idx = mouth_points(allp.mean(axis=0), int(params.variogram_points), train_points=allp)
-    width = mouth_width(allp.mean(axis=0), mouth_idx)
-    env = audio_envelope(test.audio, fps, T, model.audio_params.window_ms)
-    lips = None
-    if test.lips is not None:
-        lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
-    # one Welch segment length for the whole part and every unit, so their spectra compare
-    shortest = min([b - a for a, b in test.units] or [T])
-    ctx = _Context(
-        mouth_idx, vs_idx, width, env, fps, int(seed), lips, scores.welch_length(fps, shortest)
-    )
+    return tep, mask, trp
 
+
+def _baseline_samples(
+    model: Any,
+    fitted: dict[str, Any],
+    test_u: NDArray[np.float64],
+    S: int,
+    seed: int,
+    skipped: dict[str, str],
+    offsets: dict[str, NDArray[np.float64]] | None = None,
+) -> dict[str, NDArray[np.float64]]:
+    """Points of every fitted baseline and of its ``*_sampled`` version on the test input.
+
+    ``offsets`` (baseline -> shape-coordinate offset) is added to each prediction (the
+    observed-start protocol); ``skipped`` is updated with the baselines that diverge.
+    """
     shape = model.shape
-    test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
-    if include_baselines:
-        fitted, skipped = baselines or fit_baselines(model, train, params)
-        skipped = dict(skipped)
-    else:
-        fitted, skipped = {}, {"baselines": "include_baselines=False"}
-    truth_filled = np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)
-    samples: dict[str, NDArray[np.float64]] = {"truth": truth_filled[None]}
+    out: dict[str, NDArray[np.float64]] = {}
     for k, name in enumerate(BASELINES):
         if name not in fitted:
             continue
@@ -695,41 +746,149 @@ def evaluate_split(
             skipped[name] = "its simulation of the test input diverged"
             skipped[f"{name}_sampled"] = skipped[name]
             continue
-        samples[name] = shape.inverse_transform(pred)[None]
+        if offsets is not None:
+            pred = pred + offsets[name]
+        out[name] = shape.inverse_transform(pred)[None]
         rng = np.random.default_rng([int(seed), k])
         ys_s = sample_gaussian(pred, b.residual_cov_, S, rng)
-        samples[f"{name}_sampled"] = np.stack([shape.inverse_transform(y) for y in ys_s])
-    for name in BASELINES if include_baselines else ():
+        out[f"{name}_sampled"] = np.stack([shape.inverse_transform(y) for y in ys_s])
+    for name in BASELINES if fitted else ():
         if name in skipped and f"{name}_sampled" not in skipped:
             skipped[f"{name}_sampled"] = skipped[name]
-    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
-        tra = Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T)
-        samples[mode] = np.asarray(tra.points, dtype=np.float64)
-    samples = {m: samples[m] for m in METHODS if m in samples}
+    return out
 
-    lm = None if test.landmark_opening is None else np.asarray(test.landmark_opening, float)
+
+def _split_meta(
+    meta: dict, model: Any, train: TrainingSet, fitted: dict, skipped: dict, seed: int
+) -> dict:
+    """The scoring metadata plus what the split adds: training, seeds, orders, baselines."""
+    return {
+        **meta,
+        "n_train": train.n_frames,
+        "n_train_sequences": len(train.points),
+        "seeds": {
+            "gaussian": int(seed),
+            "full": int(seed),
+            **{f"{b}_sampled": [int(seed), k] for k, b in enumerate(BASELINES)},
+        },
+        "orders": {"n_det": int(model.system.n_det_), "n_stoch": int(model.system.n_stoch_)},
+        "skipped": skipped,
+        "baselines": {k: baseline_info(k, b) for k, b in fitted.items()},
+        "facedyn_version": __version__,
+    }
+
+
+def score_methods(
+    samples: dict[str, NDArray[np.float64]],
+    train_points: list[NDArray[np.float64]],
+    test: TestPart,
+    *,
+    fps: float,
+    window_ms: float = 40.0,
+    params: EvaluateParams = EvaluateParams(),
+    seed: int = 0,
+    n_mouth: int = 8,
+    start: int = 0,
+) -> Evaluation:
+    """Score the motions of any methods against the truth of a test part (every column).
+
+    The scoring half of :func:`evaluate_split` (which makes the model's and the baselines'
+    motions and calls this), open to motions made any other way (e.g. the sanity tests'
+    constant shape and other sentences).
+
+    Parameters
+    ----------
+    samples : dict of str to ndarray of shape (S, T, l, 2)
+        Motions of each method over the test part's ``T`` frames (``S = 1``: a point
+        forecast); a method called ``truth`` is the truth scored against itself (its
+        aperture is taken from the lip points the tracker measured).
+    train_points : list of ndarray of shape (T_k, l, 2)
+        Training points (they choose the mouth points, the variogram points and the mouth
+        width).
+    test : TestPart
+    fps : float
+    window_ms : float, default 40.0
+        Window of the audio envelope of the AV offset (the model's speech window).
+    params : EvaluateParams
+        ``variogram_points``.
+    seed : int, default 0
+        Of the PIT's randomisation.
+    n_mouth : int, default 8
+    start : int, default 0
+        Score frames ``start ..`` only (the observed-start protocol scores the frames after
+        the observed window); units are cut to them, units left empty are dropped.
+
+    Returns
+    -------
+    Evaluation
+        ``synth`` and ``per_point_error`` cover the scored frames; ``meta`` holds the scoring
+        facts and ``coverage_by_frame`` / ``pit_by_frame`` of the sampled methods.
+    """
+    n_points = int(np.shape(test.points)[1])
+    tep_all, mask_all, trp = _checked(
+        n_points, TrainingSet(u=None, points=train_points, groups=[0] * len(train_points)), test
+    )
+    T_all = tep_all.shape[0]
+    start = int(start)
+    if not 0 <= start < T_all:
+        raise InvalidSignalError(f"start {start} is outside the {T_all} test frames.")
+    tep, mask = tep_all[start:], mask_all[start:]
+    if not mask.any():
+        raise InvalidSignalError(
+            f"no test sample after frame {start} is measured; there is nothing to score."
+        )
+    samples = {k: np.asarray(v, dtype=np.float64)[:, start:] for k, v in samples.items()}
+    for k, v in samples.items():
+        if v.ndim != 4 or v.shape[1:] != tep.shape:
+            raise InvalidSignalError(
+                f"the motion of {k!r} has shape {v.shape}; give (n_samples, {T_all}, "
+                f"{n_points}, 2) like the test points."
+            )
+    fps = float(fps)
+    T = tep.shape[0]
+    allp = np.concatenate(trp)
+    mouth_idx = mouth_points(allp.mean(axis=0), min(n_mouth, n_points), train_points=allp)
+    vs_idx = None
+    if params.variogram_points is not None and params.variogram_points < n_points:
+        vs_idx = mouth_points(allp.mean(axis=0), int(params.variogram_points), train_points=allp)
+    width = mouth_width(allp.mean(axis=0), mouth_idx)
+    env = audio_envelope(test.audio, fps, T_all, window_ms)[start:]
+    lips = None
+    if test.lips is not None:
+        lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
+    units = [(max(a, start) - start, b - start) for a, b in test.units if b > start]
+    # one Welch segment length for the whole part and every unit, so their spectra compare
+    shortest = min([b - a for a, b in units] or [T])
+    ctx = _Context(
+        mouth_idx, vs_idx, width, env, fps, int(seed), lips, scores.welch_length(fps, shortest)
+    )
+    lm = None
+    if test.landmark_opening is not None:
+        lm = np.asarray(test.landmark_opening, float)[start:]
     rows, undefined, details = _score_unit(tep, mask, samples, lm, ctx, keep_details=True)
     table = pd.DataFrame(rows, columns=["method", *COLUMNS])
     unit_rows = []
-    for u, (a, b) in enumerate(test.units):
+    for u, (a, b) in enumerate(units):
         m = mask[a:b]
         if not m.any():
             continue
         sub = {k: v[:, a:b] for k, v in samples.items()}
         uctx = dataclasses.replace(ctx, env=env[a:b])
         r, _, _ = _score_unit(tep[a:b], m, sub, None if lm is None else lm[a:b], uctx)
-        unit_rows += [{"unit": u, "start": a, "stop": b, **row} for row in r]
-    units = pd.DataFrame(unit_rows, columns=["unit", "start", "stop", "method", *COLUMNS])
-    for frame in (table, units):
+        unit_rows += [{"unit": u, "start": a + start, "stop": b + start, **row} for row in r]
+    units_df = pd.DataFrame(unit_rows, columns=["unit", "start", "stop", "method", *COLUMNS])
+    for frame in (table, units_df):
         for c in ("samples", "scored_frames"):
             frame[c] = frame[c].astype(np.int64)
 
+    truth_filled = np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)
     ppe, synth = {}, {}
     for name, smp in samples.items():
         err = np.linalg.norm(smp - truth_filled[None], axis=3).mean(axis=0)
         ppe[name] = np.where(mask, err, np.nan)
         synth[name] = np.where(mask[:, :, None], tep, np.nan) if name == "truth" else smp[0].copy()
     in_segment = np.isfinite(tep).all(axis=2).any(axis=1)
+    S = int(params.samples)
     meta = {
         "mouth_idx": [int(i) for i in mouth_idx],
         "lip_points": None
@@ -738,29 +897,20 @@ def evaluate_split(
         "variogram_points": None if vs_idx is None else [int(i) for i in vs_idx],
         "mouth_width_px": width,
         "fps": fps,
-        "n_train": train.n_frames,
-        "n_train_sequences": len(train.points),
         "n_test": int(T),
+        "scored_from": start,
         "scored_samples": int(mask.sum()),
         "excluded": {
             "frames_outside_segments": int((~in_segment).sum()),
             "filled_samples": int((in_segment[:, None] & ~mask).sum()),
             "samples_in_segments": int(in_segment.sum() * mask.shape[1]),
         },
-        "units": [[int(a), int(b)] for a, b in test.units],
+        "units": [[int(a + start), int(b + start)] for a, b in units],
         "samples": S,
         "seed": int(seed),
-        "seeds": {
-            "gaussian": int(seed),
-            "full": int(seed),
-            **{f"{b}_sampled": [int(seed), k] for k, b in enumerate(BASELINES)},
-        },
-        "orders": {"n_det": int(model.system.n_det_), "n_stoch": int(model.system.n_stoch_)},
-        "skipped": skipped,
         "undefined": undefined,
-        "baselines": {k: baseline_info(k, b) for k, b in fitted.items()},
         "landmark_truth_frames": 0 if lm is None else int(np.isfinite(lm).sum()),
-        "facedyn_version": __version__,
+        **_by_frame(truth_filled, mask, samples, int(seed)),
     }
     spectra = {
         "freqs": details["freqs"],
@@ -770,10 +920,35 @@ def evaluate_split(
     }
     return Evaluation(
         table=table,
-        units=units,
+        units=units_df,
         per_point_error=ppe,
         synth=synth,
         pit=details["pit"],
         spectra=spectra,
         meta=meta,
     )
+
+
+#: Parts of the frames of the PIT histograms by frame index (``meta["pit_by_frame"]``).
+PIT_PARTS = 3
+
+
+def _by_frame(truth: NDArray, mask: NDArray, samples: dict[str, NDArray], seed: int) -> dict:
+    """Calibration by frame index of the sampled methods (``S > 1``): the coverage of every
+    frame (``meta["coverage_by_frame"]``: ``scored`` coordinates per frame and, per level,
+    method -> coverage per frame, null where nothing is scored) and PIT histograms of the
+    thirds of the frames (``meta["pit_by_frame"]``: ``edges`` and method -> counts of
+    shape (PIT_PARTS, PIT_BINS), which add up to the overall histogram)."""
+    cov: dict[str, Any] = {"scored": None, "coverage_50": {}, "coverage_90": {}}
+    pit: dict[str, Any] = {"edges": None, "counts": {}}
+    for name, smp in samples.items():
+        if smp.shape[0] < 2:
+            continue
+        for level in (50, 90):
+            c, n = scores.coverage_by_frame(truth, smp, level / 100, mask)
+            cov[f"coverage_{level}"][name] = c
+            cov["scored"] = n
+        counts, edges = scores.pit_by_frame(truth, smp, mask, PIT_PARTS, seed=seed)
+        pit["counts"][name] = counts
+        pit["edges"] = edges
+    return {"coverage_by_frame": cov, "pit_by_frame": pit}

@@ -42,9 +42,11 @@ from facedyn.metrics import _masked_truth, step_mask
 
 __all__ = [
     "PIT_BINS",
+    "coverage_by_frame",
     "energy_score",
     "interval_coverage",
     "log_spectral_distance",
+    "pit_by_frame",
     "pit_deviation",
     "pit_histogram",
     "pit_values",
@@ -203,6 +205,84 @@ def interval_coverage(
     lo, hi = np.quantile(s, [a, 1.0 - a], axis=0, method="weibull")
     inside = (t >= lo) & (t <= hi) & (hi > lo)
     return float(inside[m].mean())
+
+
+def coverage_by_frame(
+    truth: ArrayLike, samples: ArrayLike, level: float, mask: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Coverage of the central ``level`` interval frame by frame (frame index ``t``).
+
+    Parameters
+    ----------
+    truth, samples, mask
+        As in :func:`energy_score`.
+    level : float in (0, 1)
+
+    Returns
+    -------
+    coverage : ndarray of shape (T,)
+        Fraction of the scored coordinates of frame ``t`` inside their interval (the rule of
+        :func:`interval_coverage`); NaN for a frame without a scored sample.
+    scored : ndarray of int, shape (T,)
+        Scored coordinates of each frame (``2 x`` scored points): pooled over clips, frame
+        ``t``'s coverage is ``sum_k coverage_k[t] scored_k[t] / sum_k scored_k[t]``, and the
+        mean over frames weighted by ``scored`` is :func:`interval_coverage`.
+
+    Notes
+    -----
+    A sampler that is calibrated on average can still be too sure early in a clip (it knows
+    nothing of the clip's own mean shape and state yet) and too loose later; this shows it.
+    """
+    if not 0.0 < float(level) < 1.0:
+        raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
+    t, s, m = _inputs(truth, samples, mask)
+    a = (1.0 - float(level)) / 2.0
+    lo, hi = np.quantile(s, [a, 1.0 - a], axis=0, method="weibull")
+    inside = ((t >= lo) & (t <= hi) & (hi > lo)) & m[:, :, None]
+    n = 2 * m.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cov = np.where(n > 0, inside.sum(axis=(1, 2)) / np.maximum(n, 1), np.nan)
+    return cov, n.astype(np.int64)
+
+
+def pit_by_frame(
+    truth: ArrayLike,
+    samples: ArrayLike,
+    mask: ArrayLike | None = None,
+    parts: int = 3,
+    seed: int = 0,
+    bins: int = PIT_BINS,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """PIT histograms of consecutive parts of the frames (e.g. thirds of a clip).
+
+    Parameters
+    ----------
+    truth, samples, mask
+        As in :func:`energy_score`.
+    parts : int, default 3
+        Equal parts of the ``T`` frames (``edges = round(linspace(0, T, parts + 1))``).
+    seed : int, default 0
+        As in :func:`pit_values` (the same draws: the parts' counts add up to the histogram
+        of the whole).
+    bins : int, default PIT_BINS
+
+    Returns
+    -------
+    counts : ndarray of int, shape (parts, bins)
+    edges : ndarray of int, shape (parts + 1,)
+        Frame ``[edges[k], edges[k + 1])`` make part ``k``.
+    """
+    t, _s, m = _inputs(truth, samples, mask)
+    T = t.shape[0]
+    if isinstance(parts, bool) or int(parts) < 1:
+        raise InvalidSignalError(f"parts must be a positive integer, got {parts!r}.")
+    edges = np.round(np.linspace(0, T, int(parts) + 1)).astype(np.int64)
+    v = pit_values(truth, samples, mask, seed=seed)
+    w = np.repeat(m[:, :, None], 2, axis=2)
+    frame = np.nonzero(w)[0]  # the frame of each value, in the order of pit_values
+    part = np.clip(np.searchsorted(edges, frame, side="right") - 1, 0, int(parts) - 1)
+    counts = np.stack([pit_histogram(v[part == k], bins) for k in range(int(parts))])
+    return counts, edges
 
 
 def pit_values(
