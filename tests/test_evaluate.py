@@ -783,3 +783,34 @@ def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
     assert doc["chosen"] is None
     assert doc["failed_points"] == 2 and doc["errors"] == {err: 2}
     assert (tmp_path / "h.png").stat().st_size > 0
+
+
+def test_observed_start_protocol_scores_both_protocols_on_the_same_frames(split):
+    from facedyn.protocol import evaluate_observed
+
+    obs = evaluate_observed(
+        split.model,
+        split.train,
+        split.part,
+        split.params,
+        seed=SPLIT_SEED,
+        baselines=ev.fit_baselines(split.model, split.train, split.params),
+    )
+    n0 = round(0.2 * split.fps)
+    assert obs.meta["n_observed"] == n0 and obs.meta["scored_from"] == n0
+    tab = obs.table.set_index(["protocol", "method"])
+    assert list(obs.table.columns) == ["protocol", "method", *ev.COLUMNS]
+    assert set(obs.table["protocol"]) == {"cold", "observed"}
+    for m in ("deterministic", "full", "mean_shape", "arx"):
+        assert np.isfinite(tab.loc[("observed", m), "rmse_px"])
+    # a baseline's observed version is its prediction plus a constant: same motion scores
+    for m in ("mean_shape", "lagged_ridge"):
+        for c in ("rmse_motion_px", "energy_score_motion", "velocity_error_px"):
+            assert tab.loc[("observed", m), c] == pytest.approx(tab.loc[("cold", m), c])
+    # the cold rows are the cold start scored on the frames after the window
+    det = split.result.synth["deterministic"][n0:]
+    truth = split.part.points[n0:]
+    m = split.part.mask[n0:] & np.isfinite(truth).all(axis=2)
+    assert tab.loc[("cold", "deterministic"), "rmse_px"] == pytest.approx(
+        ev.rmse_px(np.where(m[:, :, None], np.nan_to_num(truth), 0.0), det, m)
+    )

@@ -78,6 +78,7 @@ __all__ = [
     "Evaluation",
     "TestPart",
     "TrainingSet",
+    "evaluate_observed",
     "evaluate_split",
     "fit_baselines",
     "half_split_units",
@@ -952,3 +953,118 @@ def _by_frame(truth: NDArray, mask: NDArray, samples: dict[str, NDArray], seed: 
         pit["counts"][name] = counts
         pit["edges"] = edges
     return {"coverage_by_frame": cov, "pit_by_frame": pit}
+
+
+#: Seconds at the start of each test clip that the observed-start protocol observes.
+OBSERVED_SECONDS = 0.2
+
+
+def evaluate_observed(
+    model: Any,
+    train: TrainingSet,
+    test: TestPart,
+    params: EvaluateParams = EvaluateParams(),
+    seed: int = 0,
+    n_mouth: int = 8,
+    include_baselines: bool = True,
+    baselines: tuple[dict[str, Any], dict[str, str]] | None = None,
+    observed_seconds: float = OBSERVED_SECONDS,
+) -> Evaluation:
+    """The observed-start protocol: the first ``observed_seconds`` of the test part are seen.
+
+    Every method gets the same observed frames (``n0 = round(observed_seconds * fps)``):
+    the model's filter (:func:`facedyn.observe.estimate_start`) estimates its states and the
+    clip's offset from them and predicts the rest from the speech alone (deterministic:
+    innovations 0; ``gaussian`` / ``full``: drawn as the model does, the same streams as
+    :class:`~facedyn.synthesis.Synthesizer`); each baseline adds to its prediction the mean
+    of its residuals on the observed frames (in shape coordinates). Both protocols are
+    scored on the frames after the observed window only, so their rows compare.
+
+    Parameters
+    ----------
+    model, train, test, params, seed, n_mouth, include_baselines, baselines
+        As in :func:`evaluate_split`.
+    observed_seconds : float, default 0.2
+
+    Returns
+    -------
+    Evaluation
+        ``table`` and ``units`` have a first column ``protocol`` (``cold``: as
+        :func:`evaluate_split`, ``observed``) before ``method``; ``synth`` and
+        ``per_point_error`` are the observed protocol's on the scored frames; ``meta`` adds
+        ``n_observed`` and the model's estimated ``offset`` (shape coordinates).
+
+    Raises
+    ------
+    InvalidSignalError
+        As :func:`evaluate_split`, or a test part no longer than its observed window.
+    """
+    from facedyn.observe import estimate_start, masked_shape_coordinates, observed_start_y
+    from facedyn.synthesis import Synthesizer
+
+    tep, mask, trp = _checked(model.n_points, train, test)
+    S, T, fps = int(params.samples), tep.shape[0], float(model.fps)
+    n0 = round(float(observed_seconds) * fps)
+    if not 1 <= n0 < T:
+        raise InvalidSignalError(
+            f"the observed window of {observed_seconds:g} s is {n0} frames but the test part "
+            f"has {T}; it must leave frames to predict."
+        )
+    y_obs = masked_shape_coordinates(model.shape, tep[:n0], mask[:n0])
+    if not np.isfinite(y_obs).all(axis=1).any():
+        raise InvalidSignalError(
+            f"no frame of the first {n0} has half of its points measured; the start of this "
+            "clip cannot be observed."
+        )
+    test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
+    if include_baselines:
+        fitted, skipped = baselines or fit_baselines(model, train, params)
+        skipped = dict(skipped)
+    else:
+        fitted, skipped = {}, {"baselines": "include_baselines=False"}
+    truth = {"truth": np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)[None]}
+    cold = dict(truth, **_baseline_samples(model, fitted, test_u, S, seed, skipped))
+    ok = np.isfinite(y_obs).all(axis=1)
+    offsets = {}
+    for name, b in fitted.items():
+        pred = b.predict(test_u)[:n0]
+        offsets[name] = np.mean(y_obs[ok] - pred[ok], axis=0)
+    observed = dict(truth, **_baseline_samples(model, fitted, test_u, S, seed, {}, offsets))
+    start = estimate_start(model.system, test_u, y_obs, ok)
+    shape, ica = model.shape, model.ica
+    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
+        cold[mode] = np.asarray(
+            Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T).points
+        )
+        runs = []
+        for i in range(ns):
+            e = None
+            if mode != "deterministic":
+                rng = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(i + 1)[i])
+                draw = ica.sample_innovations if mode == "full" else ica.gaussian_sample_innovations
+                e = draw(T - n0, rng)
+            runs.append(shape.inverse_transform(observed_start_y(model.system, test_u, start, e)))
+        observed[mode] = np.stack(runs)
+    kw = dict(fps=fps, window_ms=model.audio_params.window_ms, params=params, seed=seed)
+    evs = {
+        name: score_methods(
+            {m: smp[m] for m in METHODS if m in smp}, trp, test, n_mouth=n_mouth, start=n0, **kw
+        )
+        for name, smp in (("cold", cold), ("observed", observed))
+    }
+    table = pd.concat([e.table.assign(protocol=k) for k, e in evs.items()], ignore_index=True)[
+        ["protocol", "method", *COLUMNS]
+    ]
+    units = pd.concat([e.units.assign(protocol=k) for k, e in evs.items()], ignore_index=True)
+    units = units[["protocol", "unit", "start", "stop", "method", *COLUMNS]]
+    obs = evs["observed"]
+    meta = _split_meta(obs.meta, model, train, fitted, skipped, seed)
+    meta.update(
+        protocols=["cold", "observed"],
+        n_observed=int(n0),
+        observed_seconds=float(observed_seconds),
+        offset=start.offset,
+        baseline_offsets=offsets,
+        undefined={k: e.meta["undefined"] for k, e in evs.items()},
+    )
+    return dataclasses.replace(obs, table=table, units=units, meta=meta)

@@ -479,6 +479,7 @@ def evaluate_clip(
     video: PathLike | None = None,
     truth: PathLike | None = None,
     baselines: PathLike | None = None,
+    out_observed_tsv: PathLike | None = None,
 ):
     """Cross-validate a model on one test clip against the baselines; write the metrics.
 
@@ -491,6 +492,10 @@ def evaluate_clip(
     inner-lip opening of the test frames; ``baselines`` the baselines fitted once for the
     dataset (:func:`fit_baselines_dataset`; default: fitted here). With ``truth`` (the demo
     clip's ``truth.npz``), the JSON also compares the identified model with the generating one.
+    With ``out_observed_tsv``, also the observed-start protocol
+    (:func:`facedyn.protocol.evaluate_observed`: the first 0.2 s observed) beside the cold
+    start, both scored on the frames after the observed window (TSV, columns ``protocol``,
+    ``method`` and the metrics).
     """
     from facedyn._evaluation_io import test_part, training_points, training_set
     from facedyn.protocol import evaluate_split
@@ -527,6 +532,12 @@ def evaluate_clip(
         meta["model_vs_truth"] = compare_to_truth(model, load_truth(truth))
     ev = dataclasses.replace(ev, meta=meta)
     ev.save(out_tsv, out_json, out_units)
+    if out_observed_tsv is not None:
+        from facedyn.protocol import evaluate_observed
+
+        obs = evaluate_observed(model, train, part, ep, seed=seed, baselines=fitted)
+        with atomic_path(out_observed_tsv) as tmp:
+            obs.table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
     spectra = ev.spectra
     with atomic_path(out_npz) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
