@@ -14,7 +14,8 @@ whether the innovations are white (Ljung-Box), which is what justifies drawing `
 
 :func:`amari_index` measures how well a mixing matrix was recovered, invariant to the
 permutation and scaling that ICA cannot resolve; :func:`ljung_box` is the portmanteau
-whiteness test.
+whiteness test; :func:`robust_outliers` flags the gross outliers (tracking glitches) that
+:meth:`DynamicICA.fit` should leave out through its ``sample_mask``.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from facedyn.errors import (
     InvalidSignalError,
 )
 
-__all__ = ["DynamicICA", "LjungBoxResult", "amari_index", "ljung_box"]
+__all__ = ["DynamicICA", "LjungBoxResult", "amari_index", "ljung_box", "robust_outliers"]
 
 _PAPER = (
     'P. Saisan, A. Bissacco, A. Chiuso, S. Soatto, "Modeling and Synthesis of Facial Motion '
@@ -294,6 +295,94 @@ def amari_index(
 
 
 # --------------------------------------------------------------------------------------
+# robust outlier rule
+# --------------------------------------------------------------------------------------
+#: Default of :func:`robust_outliers`: robust standard deviations from the median.
+OUTLIER_THRESHOLD = 7.0
+
+
+def robust_outliers(
+    e: ArrayLike, threshold: float = OUTLIER_THRESHOLD, mask: ArrayLike | None = None
+) -> NDArray[np.bool_]:
+    """Rows of ``e`` with a whitened channel further than ``threshold`` robust SDs from its median.
+
+    Parameters
+    ----------
+    e : array_like of shape (T, p)
+        Innovations, time on axis 0.
+    threshold : float, default 7.0
+        ``k`` in ``|z_i - median(z_i)| > k * 1.4826 * MAD(z_i)``.
+    mask : array_like of bool of shape (T,) or None
+        Rows that define the whitening, the medians and the MADs (e.g. the rows not already
+        excluded for another reason); None: all rows. Every row is then tested.
+
+    Returns
+    -------
+    ndarray of bool, shape (T,)
+        True where a row is an outlier.
+
+    Raises
+    ------
+    InvalidSignalError
+        NaN/Inf, a wrong shape, a bad ``threshold`` or ``mask``, or fewer than 2 rows in
+        ``mask``.
+
+    Notes
+    -----
+    ``z = (e - mean) Sigma^{-1/2}`` with the symmetric root of the covariance of the ``mask``
+    rows (channels decorrelated, so a glitch that moves several correlated coordinates
+    together is seen in one channel); the median and ``1.4826 * MAD`` (the standard deviation
+    for a Gaussian) of each channel are not moved by the outliers themselves, whatever the
+    covariance did. Why ``k = 7``: a Gaussian channel exceeds it with probability 3e-12, and
+    a Laplace channel (excess kurtosis 3, the kind of non-Gaussian innovation eq. (10) is
+    there to model; ``1.4826 * MAD = 1.028 b`` for scale ``b``) with probability
+    ``exp(-7.19) = 7.5e-4``, so genuine heavy tails lose less than 0.1 % per channel, while a
+    tracking glitch (the GRID fit had a component of excess kurtosis 1320) sits tens of robust
+    SDs out. A channel with MAD 0 (more than half its values equal) uses its standard
+    deviation instead.
+    """
+    X = _as_signal(e, "e (innovations)")
+    T = X.shape[0]
+    k = float(threshold)
+    if not (math.isfinite(k) and k > 0.0):
+        raise InvalidSignalError(f"threshold={threshold!r} must be a positive number (e.g. 7).")
+    if mask is None:
+        m = np.ones(T, bool)
+    else:
+        m = np.asarray(mask)
+        if m.shape != (T,) or m.dtype != bool:
+            raise InvalidSignalError(
+                f"mask must be a boolean array of shape ({T},), got {m.dtype} {m.shape}."
+            )
+    if int(m.sum()) < 2:
+        raise InvalidSignalError(
+            f"robust_outliers needs at least 2 rows in mask to estimate a scale, got "
+            f"{int(m.sum())}."
+        )
+    ref = X[m]
+    mu = ref.mean(axis=0)
+    evals, evecs = np.linalg.eigh(np.cov(ref.T, bias=True).reshape(X.shape[1], X.shape[1]))
+    tiny = max(float(evals.max()), 1e-300) * 1e-12
+    inv_root = (evecs / np.sqrt(np.maximum(evals, tiny))) @ evecs.T
+    Z = (X - mu) @ inv_root
+    med = np.median(Z[m], axis=0)
+    scale = 1.4826 * np.median(np.abs(Z[m] - med), axis=0)
+    scale = np.where(scale > 0.0, scale, Z[m].std(axis=0))
+    scale = np.where(scale > 0.0, scale, np.inf)
+    return np.any(np.abs(Z - med) > k * scale, axis=1)
+
+
+def _runs(keep: NDArray[np.bool_], bounds: NDArray[np.int64]) -> list[int]:
+    """Lengths of the contiguous runs of kept rows inside each sequence, in order."""
+    out = []
+    for a, b in itertools.pairwise(bounds):
+        seg = np.concatenate([[False], keep[a:b], [False]])
+        d = np.flatnonzero(np.diff(seg.astype(np.int8)))
+        out.extend((d[1::2] - d[0::2]).tolist())
+    return out
+
+
+# --------------------------------------------------------------------------------------
 # dynamic ICA
 # --------------------------------------------------------------------------------------
 def _n_bins(s: NDArray[np.float64], bins: Any, min_bins: int, max_bins: int) -> int:
@@ -345,8 +434,9 @@ class DynamicICA(BaseEstimator):
         Mean of the training innovations (about zero for true innovations).
     covariance_ : ndarray of shape (p, p)
         Covariance of the training innovations (ddof=0); equals ``D D^T`` when ``k = p``.
-    sources_ : ndarray of shape (T, k)
-        Recovered sources ``v(t)`` of the training data.
+    sources_ : ndarray of shape (n_samples_, k)
+        Recovered sources ``v(t)`` of the kept training rows (all rows without a
+        ``sample_mask``): the data of the densities.
     densities_ : list of dict
         One histogram per source: ``{"bin_edges": (n_bins + 1,), "probabilities": (n_bins,)}``
         with probabilities summing to 1.
@@ -371,13 +461,15 @@ class DynamicICA(BaseEstimator):
     n_features_in_ : int
         ``p``.
     n_samples_ : int
-        ``T`` of the training innovations.
+        Number of training innovations fitted on (the kept rows).
+    sample_mask_ : ndarray of bool of shape (T,)
+        Which of the rows given to :meth:`fit` were kept.
 
     Notes
     -----
     Scale, sign and order, which ICA cannot identify, are fixed by convention:
 
-    - scale: every source has unit variance over the training data (ddof=0);
+    - scale: every source has unit variance over the (kept) training data (ddof=0);
     - sign: the largest-magnitude entry of each column of ``mixing_`` is positive (this is
       well defined also for symmetric sources such as Laplace, where a skewness rule is not);
     - order: sources sorted by decreasing ``|kurtosis_|`` (most non-Gaussian first).
@@ -472,7 +564,13 @@ class DynamicICA(BaseEstimator):
         """
         return max(50, 10 * int(n_channels))
 
-    def fit(self, e: ArrayLike, y: object = None, lengths: ArrayLike | None = None) -> DynamicICA:
+    def fit(
+        self,
+        e: ArrayLike,
+        y: object = None,
+        lengths: ArrayLike | None = None,
+        sample_mask: ArrayLike | None = None,
+    ) -> DynamicICA:
         """Estimate ``D``, the sources ``v(t)`` and their densities from innovations ``e``.
 
         Parameters
@@ -483,6 +581,11 @@ class DynamicICA(BaseEstimator):
         lengths : array_like of int or None, default None
             ``e`` is the concatenation of the innovations of sequences of these lengths (e.g.
             one per training clip): the whiteness test pools autocorrelations within them.
+        sample_mask : array_like of bool of shape (T,) or None, default None
+            Rows to fit on (True: keep). The rows left out (filled tracking samples, the
+            predictor's first frames, gross outliers: see :func:`robust_outliers`) take no
+            part in the mean, the covariance, the un-mixing, the densities, the moments or
+            the whiteness test. None keeps every row.
 
         Returns
         -------
@@ -491,9 +594,10 @@ class DynamicICA(BaseEstimator):
         Raises
         ------
         InvalidSignalError
-            NaN/Inf, a wrong shape, a constant channel, or linearly dependent channels.
+            NaN/Inf, a wrong shape, a constant channel, linearly dependent channels, or a
+            ``sample_mask`` that is not boolean of shape (T,).
         InsufficientDataError
-            Fewer than :meth:`min_samples` samples.
+            Fewer than :meth:`min_samples` (kept) samples.
         IdentificationError
             Bad parameters (``n_components``, ``bins`` ...).
 
@@ -501,15 +605,46 @@ class DynamicICA(BaseEstimator):
         -----
         FacedynConvergenceWarning
             FastICA did not converge within ``max_iter``; ``converged_`` is False.
+
+        Notes
+        -----
+        With a mask, the Ljung-Box test runs on the kept rows cut into their contiguous runs
+        (inside each sequence of ``lengths``): no lagged product spans a removed row, and
+        ``N_k`` counts only the products inside the runs. The number of lags is chosen from
+        ``lengths`` as without a mask (and reduced to the longest run less one if that is
+        shorter).
         """
-        X = _as_signal(e, "e (innovations)")
-        T, p = X.shape
+        X_all = _as_signal(e, "e (innovations)")
+        T_all, p = X_all.shape
         k = self._validate_params(p)
+        if sample_mask is None:
+            keep = np.ones(T_all, bool)
+        else:
+            keep = np.asarray(sample_mask)
+            if keep.shape != (T_all,) or keep.dtype != bool:
+                raise InvalidSignalError(
+                    f"sample_mask must be a boolean array of shape ({T_all},) (True: fit on the "
+                    f"row), got {keep.dtype} of shape {keep.shape}."
+                )
+        if lengths is None:
+            bounds = np.array([0, T_all])
+        else:
+            ln = np.asarray(lengths)
+            if ln.ndim != 1 or ln.size == 0 or np.any(ln < 1) or int(ln.sum()) != T_all:
+                raise InvalidSignalError(
+                    f"lengths must be positive sequence lengths summing to the {T_all} rows of "
+                    f"e, got {np.asarray(lengths).tolist()[:10]}."
+                )
+            bounds = np.concatenate([[0], np.cumsum(ln.astype(int))])
+        X = X_all[keep]
+        T = X.shape[0]
         need = self.min_samples(p)
         if T < need:
             raise InsufficientDataError(
                 f"DynamicICA needs at least {need} innovation samples for {p} channels "
-                f"(max(50, 10 * p)), got T={T}; use a longer training sequence."
+                f"(max(50, 10 * p)), got T={T}"
+                + (f" kept of {T_all}" if T < T_all else "")
+                + "; use a longer training sequence."
             )
         mean = X.mean(axis=0)
         Xc = X - mean
@@ -575,9 +710,14 @@ class DynamicICA(BaseEstimator):
                 {"bin_edges": edges.astype(np.float64), "probabilities": counts / float(T)}
             )
 
-        shortest = T if lengths is None else int(np.min(lengths))
+        shortest = T_all if lengths is None else int(np.min(lengths))
         lags = int(min(self.ljung_box_lags, max(1, T // 4), max(1, shortest - 1)))
-        q, pv = ljung_box(X, lags=lags, lengths=lengths)
+        if keep.all():
+            q, pv = ljung_box(X, lags=lags, lengths=lengths)
+        else:
+            runs = _runs(keep, bounds)
+            lags = int(min(lags, max(1, max(runs) - 1)))
+            q, pv = ljung_box(X, lags=lags, lengths=runs)
         pv = np.asarray(pv, dtype=np.float64)
         min_p = float(pv.min())
 
@@ -605,6 +745,7 @@ class DynamicICA(BaseEstimator):
         self.n_components_ = k
         self.n_features_in_ = p
         self.n_samples_ = T
+        self.sample_mask_ = keep.copy()
         return self
 
     # ---------------------------------------------------------------- use
