@@ -14,11 +14,14 @@ Synthesis (eq. 3, driven by novel speech ``u_n``)::
 
 with ``v_i(t)`` drawn IID from the fitted densities ``q_i`` (mode ``"full"``, the paper),
 ``e = 0`` (mode ``"deterministic"``: ``E[y | u]``) or Gaussian ``e`` of the same covariance
-(mode ``"gaussian"``, a baseline); the shape is ``s(t) = s_mean + W y(t)`` (eq. 2). Both states
-start at zero (the face at rest) and ``y`` is centred on the system's ``y_mean_``, the offset of
-a typical training clip (the per-clip offsets are mean zero), since novel speech has no clip of
-its own. The model is stable, so silence drives it to idle motion around the mean shape and
-long inputs neither drift nor grow.
+(mode ``"gaussian"``, a baseline); the shape is ``s(t) = s_mean + W y(t)`` (eq. 2). The
+deterministic state starts at zero (the face at rest). The deterministic mode is centred on the
+system's ``y_mean_``, the offset of a typical training clip (the per-clip offsets are mean
+zero), since novel speech has no clip of its own; a sampled motion adds the offset of a clip
+drawn from the training clips' spread and starts ``xi_s`` from its stationary distribution
+(:func:`start_distribution`), so that its spread is that of a new clip from the first frame
+(``calibrated=False``: offset 0 and ``xi_s = 0``, as before). The model is stable, so silence
+drives it to idle motion around the mean shape and long inputs neither drift nor grow.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,8 +53,9 @@ from facedyn.errors import (
     AudioTooShortError,
     CorruptModelError,
     FacedynError,
+    FacedynWarning,
 )
-from facedyn.ica import DynamicICA
+from facedyn.ica import OUTLIER_THRESHOLD, DynamicICA, robust_outliers
 from facedyn.media import Audio
 from facedyn.model import FacedynModel, load_model, register_component, save_model
 from facedyn.render import TextureRenderer, triangulate
@@ -62,12 +67,14 @@ __all__ = [
     "MODES",
     "FaceModel",
     "FitParams",
+    "StartDistribution",
     "StreamFrames",
     "Synthesizer",
     "TrainingClip",
     "Trajectories",
     "fit_face_model",
     "load_face_model",
+    "start_distribution",
     "system_estimator",
 ]
 
@@ -123,6 +130,21 @@ class FitParams:
         Weight in [0, 1] of the filled samples in the shape model (eq. 2): 1 uses them as
         measured, 0 treats them as missing (the principal subspace is fitted by EM on the
         measured samples only).
+    innovation_max_filled : float, default 0.0
+        A frame whose fraction of filled points (``~tracks.valid``) exceeds this is left out
+        of the dynamic ICA and its densities: 0 leaves out every frame with any filled point
+        (a filled point is an interpolation, not a measurement, and one bad point is enough
+        to put a glitch into every shape coordinate). Raise it when the tracker fills points
+        in most frames and too few innovations would be left.
+    innovation_start_frames : int or None, default None
+        First frames of each training sequence (a clip, or a piece of one between cuts or a
+        lost face) left out of the dynamic ICA, where the predictor is still settling.
+        None: the identified horizon (the past window the predictor's state is built from).
+    innovation_outlier_threshold : float or None, default 7.0
+        Innovations with a whitened channel further than this many robust standard
+        deviations from its median are left out of the dynamic ICA (see
+        :func:`facedyn.ica.robust_outliers`: a Gaussian loses 3e-12 per channel, a Laplace
+        7.5e-4). None: no outlier rule.
     """
 
     n_det: int | None = None
@@ -138,6 +160,9 @@ class FitParams:
     textures: bool = True
     max_textures: int = 1000
     filled_weight: float = 1.0
+    innovation_max_filled: float = 0.0
+    innovation_start_frames: int | None = None
+    innovation_outlier_threshold: float | None = OUTLIER_THRESHOLD
 
 
 @dataclass(frozen=True)
@@ -152,10 +177,15 @@ class SynthesisParams:
         metrics; one is what a single synthesized video needs.
     seed : int, default 0
         Seed of the innovations; sample ``i`` uses the ``i``-th child seed.
+    calibrated : bool, default True
+        Start each sample of the sampled modes from a drawn clip offset and a stationary
+        stochastic state (see :class:`Synthesizer`); False starts them at the typical
+        clip's offset and ``x_s = 0`` (the behaviour before; for ablations).
     """
 
     samples: int = 1
     seed: int = 0
+    calibrated: bool = True
 
 
 @dataclass(frozen=True)
@@ -439,7 +469,10 @@ def fit_face_model(
        offset per clip (registration residuals are not dynamics) and a stable model.
     4. Innovations of the fitted model (eq. 9), each clip from its fitted initial states and
        offset (the signal ``innovation_cov_`` describes) -> :class:`~facedyn.ica.DynamicICA`
-       (eq. 10).
+       (eq. 10), without the frames with filled points, the first frames of each sequence
+       and the robust outliers (``FitParams.innovation_*``; counted in
+       ``metadata["innovations"]``). Its mean and covariance, from the same kept rows, are
+       those of the ``gaussian`` synthesis mode.
     5. Training shapes and frames -> :class:`~facedyn.render.TextureRenderer` (section 5).
     """
     if not clips:
@@ -567,10 +600,19 @@ def fit_face_model(
     # ICA gets exactly the signal the stochastic model describes: the innovations of the
     # final predictor, each clip started from its fitted initial states and offset
     es = system.innovations(us, ys, initial="training")
-    ica = DynamicICA(random_state=params.seed).fit(
-        np.concatenate(es), lengths=[e.shape[0] for e in es]
+    # ... but only where they are innovations of the face: not at filled samples, not while
+    # the predictor settles, not at tracking glitches (they would dominate the densities q_i)
+    keep, innovation_counts = _innovation_mask(
+        es, [m.mean(axis=1) for m in filled_masks], system, params
     )
-    _log(progress, "dynamic ICA of the innovations done")
+    ica = DynamicICA(random_state=params.seed).fit(
+        np.concatenate(es), lengths=[e.shape[0] for e in es], sample_mask=keep
+    )
+    _log(
+        progress,
+        f"dynamic ICA of the innovations done ({innovation_counts['kept']} of "
+        f"{innovation_counts['total']} frames kept)",
+    )
 
     triangles = triangulate(shape.mean_)
     renderer = None
@@ -592,6 +634,7 @@ def fit_face_model(
         "lead_estimated": lead_estimated,
         "corrections": list(getattr(system, "corrections_", [])),
         "order_selection": system.order_selection_,
+        "innovations": innovation_counts,
         "fit_seconds": round(time.perf_counter() - t0, 3),
         "videos": [str(c.video) if c.video else "" for c in clips],
     }
@@ -612,6 +655,71 @@ def fit_face_model(
         fit_params=params,
         metadata=meta,
     )
+
+
+def _innovation_mask(
+    es: list[NDArray[np.float64]],
+    filled_fractions: list[NDArray[np.float64]],
+    system: DecoupledSubspaceID,
+    params: FitParams,
+) -> tuple[NDArray[np.bool_], dict[str, Any]]:
+    """Rows of the concatenated innovations that the dynamic ICA fits on, and the counts.
+
+    A row is left out, and counted once, under the first reason that applies: its frame has
+    more than ``params.innovation_max_filled`` of its points filled (``"excluded_filled"``);
+    it is one of the first ``params.innovation_start_frames`` of its sequence
+    (``"excluded_start"``); it is a robust outlier among the rows left
+    (``"excluded_outliers"``, :func:`facedyn.ica.robust_outliers`). If fewer than
+    :meth:`DynamicICA.min_samples` rows would be left, every row is kept, with a warning,
+    and ``"fallback"`` says so.
+    """
+    lengths = [e.shape[0] for e in es]
+    total = int(sum(lengths))
+    p = es[0].shape[1]
+    n_start = params.innovation_start_frames
+    if n_start is None:
+        n_start = int(system.horizon_)
+    if int(n_start) < 0:
+        raise FacedynError(
+            f"innovation_start_frames must be >= 0 (or None for the horizon), got {n_start}."
+        )
+    limit = float(params.innovation_max_filled)
+    if not 0.0 <= limit <= 1.0:
+        raise FacedynError(f"innovation_max_filled must be in [0, 1], got {limit}.")
+    filled = np.concatenate([np.asarray(f) > limit for f in filled_fractions])
+    start = np.concatenate([np.arange(n) < int(n_start) for n in lengths])
+    start &= ~filled
+    candidate = ~filled & ~start
+    k = params.innovation_outlier_threshold
+    outliers = np.zeros(total, bool)
+    if k is not None and candidate.sum() >= 2:
+        outliers = robust_outliers(np.concatenate(es), float(k), candidate) & candidate
+    keep = candidate & ~outliers
+    fallback = bool(keep.sum() < DynamicICA.min_samples(p))
+    if fallback:
+        warnings.warn(
+            f"only {int(keep.sum())} of the {total} training innovations are left after "
+            f"leaving out {int(filled.sum())} frames with filled points, {int(start.sum())} "
+            f"start frames and {int(outliers.sum())} outliers, fewer than the dynamic ICA's "
+            f"{DynamicICA.min_samples(p)}: it is fitted on all of them (raise "
+            "model.innovation_max_filled, lower model.innovation_start_frames, or give more "
+            "training frames).",
+            FacedynWarning,
+            stacklevel=3,
+        )
+        keep = np.ones(total, bool)
+    counts = {
+        "total": total,
+        "kept": int(keep.sum()),
+        "excluded_filled": int(filled.sum()),
+        "excluded_start": int(start.sum()),
+        "excluded_outliers": int(outliers.sum()),
+        "threshold": None if k is None else float(k),
+        "start_frames": int(n_start),
+        "max_filled_fraction": limit,
+        "fallback": fallback,
+    }
+    return keep, counts
 
 
 def _fit_renderer(
@@ -717,6 +825,146 @@ def _sample_seed(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(index + 1)[index])
 
 
+def _sample_seeds(seed: int, n: int) -> list[np.random.Generator]:
+    """``_sample_seed(seed, i)`` for ``i < n`` (the same children, spawned once)."""
+    return [np.random.default_rng(c) for c in np.random.SeedSequence(int(seed)).spawn(n)]
+
+
+def _psd_root(S: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``R`` with ``R R^T = S`` for a symmetric PSD ``S`` (negative rounding clipped)."""
+    S = 0.5 * (S + S.T)
+    evals, evecs = np.linalg.eigh(S)
+    return evecs * np.sqrt(np.clip(evals, 0.0, None))
+
+
+@dataclass(frozen=True)
+class StartDistribution:
+    """Where a calibrated sample of :class:`Synthesizer` starts: clip offset and ``x_s(0)``.
+
+    Both are Gaussian: ``c ~ N(0, offset_cov)`` is added to ``y_mean_`` for the whole
+    sample, ``x_s(0) ~ N(state_mean, state_cov)``.
+
+    Attributes
+    ----------
+    offset_cov : ndarray of shape (p, p)
+        Covariance of the clip offsets between training sequences, less their estimation
+        noise (see :func:`start_distribution`).
+    offset_cov_raw : ndarray of shape (p, p)
+        Covariance of the fitted offsets ``system.offsets_`` as they are.
+    offset_noise_cov : ndarray of shape (p, p)
+        Their estimation noise that was taken out.
+    state_mean : ndarray of shape (n_stoch,)
+    state_cov : ndarray of shape (n_stoch, n_stoch)
+        Stationary mean and covariance of ``x_s`` under the drawn innovations.
+    innovation_cov : ndarray of shape (p, p)
+        Covariance of the drawn innovations ``Re``.
+    """
+
+    offset_cov: NDArray[np.float64]
+    offset_cov_raw: NDArray[np.float64]
+    offset_noise_cov: NDArray[np.float64]
+    state_mean: NDArray[np.float64]
+    state_cov: NDArray[np.float64]
+    innovation_cov: NDArray[np.float64]
+
+    def output_cov(self, system: DecoupledSubspaceID) -> NDArray[np.float64]:
+        """Spread of ``y(0)`` about its deterministic part: ``offset_cov + C_s P C_s^T + Re``."""
+        C = system.C_s_
+        return self.offset_cov + C @ self.state_cov @ C.T + self.innovation_cov
+
+
+def start_distribution(
+    system: DecoupledSubspaceID, ica: DynamicICA, mode: str = "full"
+) -> StartDistribution:
+    """The start of a calibrated sample: offset of an unseen clip, stationary ``x_s(0)``.
+
+    Parameters
+    ----------
+    system : DecoupledSubspaceID
+        Fitted model of eq. (3), with its per-sequence ``offsets_``.
+    ica : DynamicICA
+        Fitted innovation model (eq. 10).
+    mode : {"full", "gaussian"}
+        Which innovations are drawn: ``D v + mean_`` (covariance ``D D^T``) or
+        ``N(mean_, covariance_)``.
+
+    Returns
+    -------
+    StartDistribution
+
+    Raises
+    ------
+    FacedynError
+        ``mode`` is not a sampled mode, or ``A_s`` is not stable (no stationary state).
+
+    Notes
+    -----
+    **Offset.** A new clip has its own registration residual ``c``, unknown from its speech;
+    the training sequences' fitted offsets ``c_k`` (mean zero about ``y_mean_``) are samples
+    of it. A Gaussian with their covariance is drawn rather than one of them resampled: with
+    a dozen training clips resampling would give a dozen discrete offsets, and the Gaussian
+    is what the sample covariance knows. Each ``c_k`` is the (GLS) mean of a stationary
+    process over ``T_k`` frames and carries its estimation error, of covariance about
+    ``S(0) / T_k`` with ``S(0) = H(1) Re_train H(1)^T`` the output spectrum of the
+    stochastic subsystem at frequency 0 (``H(z) = I + C_s (zI - A_s)^{-1} K_s``,
+    ``Re_train = innovation_cov_``). So ``offset_cov`` is the positive part (eigenvalues
+    clipped at 0) of ``sum_k c_k c_k^T / (K - 1) - mean_k S(0) / T_k``: without the
+    correction the spread of the stochastic subsystem would be counted twice. One training
+    sequence gives no offset spread (0). The uncertainty of ``y_mean_`` itself
+    (``offset_cov / K``) is neglected.
+
+    **State.** ``x_s(t+1) = A_s x_s(t) + K_s e(t)`` with IID ``e`` of mean ``m_e`` and
+    covariance ``Re`` is stationary at mean ``(I - A_s)^{-1} K_s m_e`` and covariance ``P``,
+    the solution of the discrete Lyapunov equation ``P = A_s P A_s^T + K_s Re K_s^T``. Its
+    distribution is taken Gaussian (the sum of many innovations filtered by ``A_s``).
+    """
+    if mode not in ("full", "gaussian"):
+        raise FacedynError(
+            f"start_distribution is for the sampled modes full and gaussian, got {mode!r}."
+        )
+    from scipy.linalg import solve_discrete_lyapunov
+
+    p = system.C_d_.shape[0]
+    A, K, C = system.A_s_, system.K_s_, system.C_s_
+    ns = A.shape[0]
+    D = np.asarray(ica.mixing_, np.float64)
+    Re = D @ D.T if mode == "full" else np.asarray(ica.covariance_, np.float64)
+    me = np.asarray(ica.mean_, np.float64)
+    if ns:
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if rho >= 1.0:
+            raise FacedynError(
+                f"the stochastic subsystem is not stable (spectral radius of A_s {rho:.4f}), so "
+                "it has no stationary state to start from; fit with stabilisation (the "
+                "default of fit_face_model) or synthesize with calibrated=False."
+            )
+        P = solve_discrete_lyapunov(A, K @ Re @ K.T)
+        P = 0.5 * (P + P.T)
+        m = np.linalg.solve(np.eye(ns) - A, K @ me)
+        H1 = np.eye(p) + C @ np.linalg.solve(np.eye(ns) - A, K)
+    else:
+        P, m, H1 = np.zeros((0, 0)), np.zeros(0), np.eye(p)
+    cs = np.asarray(system.offsets_, np.float64).reshape(-1, p)
+    n_seq = cs.shape[0]
+    if n_seq >= 2:
+        raw = cs.T @ cs / (n_seq - 1)
+        lengths = np.asarray(system.sequence_lengths_, np.float64)
+        S0 = H1 @ np.asarray(system.innovation_cov_, np.float64) @ H1.T
+        noise = 0.5 * (S0 + S0.T) * float(np.mean(1.0 / lengths))
+        root = _psd_root(raw - noise)
+        offset = root @ root.T
+    else:
+        raw = noise = offset = np.zeros((p, p))
+    return StartDistribution(
+        offset_cov=offset,
+        offset_cov_raw=raw,
+        offset_noise_cov=noise,
+        state_mean=m,
+        state_cov=P,
+        innovation_cov=Re,
+    )
+
+
 class Synthesizer:
     """Speech -> facial motion with a fitted :class:`FaceModel` (eq. 3 and 2).
 
@@ -732,9 +980,25 @@ class Synthesizer:
         ``SeedSequence(seed)``, so a batch of N samples and N separate runs agree.
     sample : int, default 0
         Which sample stream :meth:`step` follows.
+    calibrated : bool, default True
+        In the sampled modes, start every sample from a clip offset drawn from the spread of
+        the training clips' offsets and from a stochastic state drawn from its stationary
+        distribution (:func:`start_distribution`), so that the samples' spread includes the
+        unknown offset of a new clip and is stationary from the first frame. False: every
+        sample starts on the typical clip's offset with ``x_s = 0`` (the model before;
+        kept for ablations, it gives the same samples as then). The deterministic mode is
+        not affected (it is ``E[y | u]``).
+
+    Attributes
+    ----------
+    start_ : StartDistribution or None
+        The start of the calibrated samples (None when not calibrated or deterministic).
 
     Notes
     -----
+    Sample ``i`` draws, from its own child seed, first the offset (``p`` standard normals),
+    then ``x_s(0)`` (``n_stoch``), then the innovations frame by frame; uncalibrated, only
+    the innovations.
     The batch and streaming paths run the same per-frame recursion; speech features come from
     :func:`facedyn.audio.project` (batch) or :class:`facedyn.audio.StreamingPeriodogram`
     (stream), which agree to rounding error; the innovation draws consume the random stream
@@ -742,7 +1006,12 @@ class Synthesizer:
     """
 
     def __init__(
-        self, model: FaceModel, mode: str = "full", seed: int = 0, sample: int = 0
+        self,
+        model: FaceModel,
+        mode: str = "full",
+        seed: int = 0,
+        sample: int = 0,
+        calibrated: bool = True,
     ) -> None:
         if mode not in MODES:
             raise FacedynError(f"mode must be one of {', '.join(MODES)}, got {mode!r}.")
@@ -750,6 +1019,12 @@ class Synthesizer:
         self.mode = mode
         self.seed = int(seed)
         self.sample = int(sample)
+        self.calibrated = bool(calibrated)
+        self.start_: StartDistribution | None = None
+        if self.calibrated and mode != "deterministic":
+            self.start_ = start_distribution(model.system, model.ica, mode)
+            self._offset_root = _psd_root(self.start_.offset_cov)
+            self._state_root = _psd_root(self.start_.state_cov)
         self._stream: StreamingPeriodogram | None = None
 
     # -- the recursion -------------------------------------------------------------------
@@ -762,12 +1037,21 @@ class Synthesizer:
             return ica.gaussian_sample_innovations(n, rng)
         return np.zeros((n, p))
 
-    def _init_state(self) -> dict[str, Any]:
+    def _init_state(self, rng: np.random.Generator | None = None) -> dict[str, Any]:
+        """The start of one sample (the one place that defines it): deterministic state,
+        stochastic state and clip offset; calibrated samples draw the last two from ``rng``."""
         s = self.model.system
-        return {
+        p = s.C_d_.shape[0]
+        state = {
             "xd": np.zeros(s.A_d_.shape[0]),
             "xs": np.zeros(s.A_s_.shape[0]),
+            "offset": np.zeros(p),
         }
+        if self.start_ is not None and rng is not None:
+            state["offset"] = self._offset_root @ rng.standard_normal(p)
+            z = rng.standard_normal(s.A_s_.shape[0])
+            state["xs"] = self.start_.state_mean + self._state_root @ z
+        return state
 
     def _advance(self, state: dict[str, Any], u: NDArray[np.float64], e: NDArray[np.float64]):
         """Shape coordinates y(t) for inputs u (n, k) and innovations e (n, p); updates state."""
@@ -775,8 +1059,9 @@ class Synthesizer:
         uc = u - s.u_mean_
         out = np.empty((u.shape[0], s.C_d_.shape[0]))
         xd, xs = state["xd"], state["xs"]
+        level = s.y_mean_ + state["offset"]
         for t in range(u.shape[0]):
-            out[t] = s.C_d_ @ xd + s.D_d_ @ uc[t] + s.C_s_ @ xs + e[t] + s.y_mean_
+            out[t] = s.C_d_ @ xd + s.D_d_ @ uc[t] + s.C_s_ @ xs + e[t] + level
             xd = s.A_d_ @ xd + s.B_d_ @ uc[t]
             xs = s.A_s_ @ xs + s.K_s_ @ e[t]
         state["xd"], state["xs"] = xd, xs
@@ -822,14 +1107,33 @@ class Synthesizer:
         if n_samples < 1:
             raise FacedynError(f"n_samples must be >= 1, got {n_samples}.")
         _check_audio(audio, self.model.fps)
-        u = self.speech_input(audio, n_frames)
+        return self.synthesize_input(self.speech_input(audio, n_frames), n_samples, progress)
+
+    def synthesize_input(
+        self, u: ArrayLike, n_samples: int = 1, progress: bool = False
+    ) -> Trajectories:
+        """Like :meth:`synthesize`, driven by given speech input ``u`` of shape (T, k).
+
+        Raises
+        ------
+        FacedynError
+            ``n_samples < 1`` or ``u`` not of shape (T, k) with the model's ``k``.
+        """
+        if n_samples < 1:
+            raise FacedynError(f"n_samples must be >= 1, got {n_samples}.")
+        u = np.asarray(u, dtype=np.float64)
+        k = self.model.system.D_d_.shape[1]
+        if u.ndim != 2 or u.shape[1] != k or not np.all(np.isfinite(u)):
+            raise FacedynError(
+                f"u must be finite, of shape (T, {k}) (the model's speech input), got {u.shape}."
+            )
         ys, pts = [], []
         desc = f"synthesize ({self.mode}, {u.shape[0]} frames)"
         with Progress(n_samples, desc, unit="sample", enabled=progress) as bar:
-            for i in range(n_samples):
-                rng = _sample_seed(self.seed, i)
+            for rng in _sample_seeds(self.seed, n_samples):
+                state = self._init_state(rng)
                 e = self._draw(rng, u.shape[0])
-                y = self._advance(self._init_state(), u, e)
+                y = self._advance(state, u, e)
                 ys.append(y)
                 pts.append(self._points(y))
                 bar.update()
@@ -850,8 +1154,8 @@ class Synthesizer:
         self._stream = StreamingPeriodogram(
             rate, m.fps, ap.window_ms, ap.n_coeffs, ap.log_power, m.lead_ms, params=ap
         )
-        self._state = self._init_state()
         self._rng = _sample_seed(self.seed, self.sample)
+        self._state = self._init_state(self._rng)
 
     def _emit(self, P: NDArray[np.float64]) -> StreamFrames:
         m = self.model

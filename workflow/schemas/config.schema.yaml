@@ -376,6 +376,22 @@ properties:
         maximum: 1
         description: Weight of the filled samples in the shape model (1 = as measured, 0 = missing, fitted by EM).
         default: 1.0
+      innovation_max_filled:
+        type: number
+        minimum: 0
+        maximum: 1
+        description: A frame with more than this fraction of its points filled is left out of the dynamic ICA and its densities (0 = any filled point).
+        default: 0.0
+      innovation_start_frames:
+        type: [integer, "null"]
+        minimum: 0
+        description: First frames of each training sequence left out of the dynamic ICA while the predictor settles; null = the identified horizon.
+        default: null
+      innovation_outlier_threshold:
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        description: Innovations with a whitened channel beyond this many robust SDs (1.4826 MAD) of its median are left out of the dynamic ICA; null = keep them.
+        default: 7.0
   synthesis:
     type: object
     description: Synthesis of the test part from its speech.
@@ -393,6 +409,10 @@ properties:
         minimum: 0
         description: Seed of the innovations drawn at synthesis.
         default: 0
+      calibrated:
+        type: boolean
+        description: Start each sample from a drawn clip offset and a stationary stochastic state (false = typical offset and zero state, for ablations).
+        default: true
   evaluate:
     type: object
     description: Cross-validation metrics and figures.
