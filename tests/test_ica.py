@@ -15,7 +15,7 @@ from facedyn.errors import (
     InvalidSignalError,
     NotFittedError,
 )
-from facedyn.ica import DynamicICA, amari_index, ljung_box
+from facedyn.ica import DynamicICA, amari_index, ljung_box, robust_outliers
 
 T = 5000
 
@@ -321,3 +321,114 @@ def test_non_convergence_warns_facedyn_warning(mixed, seed):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert DynamicICA(random_state=seed).fit(X).converged_ is True
+
+
+# --- sample mask: robust fits -------------------------------------------------------------
+def _with_glitches(rng, X, fraction=0.005, size=60.0):
+    """X with gross outliers (``size`` times the channels' scale, random signs) in a
+    ``fraction`` of the rows; returns the corrupted copy and the glitch rows."""
+    T = X.shape[0]
+    rows = rng.choice(T, size=round(fraction * T), replace=False)
+    bad = X.copy()
+    bad[rows] += size * X.std(axis=0) * rng.choice([-1.0, 1.0], size=(rows.size, X.shape[1]))
+    return bad, np.sort(rows)
+
+
+def _histogram_kurtosis(m, seed):
+    """Excess kurtosis of the fitted densities q_i, from draws of their sampler."""
+    return stats.kurtosis(m.sample(200_000, np.random.default_rng(seed)), axis=0)
+
+
+def test_mask_keeps_glitches_out_of_mixing_and_densities(mixed, rng, seed):
+    """0.5 % gross outliers: with the mask the fit is as on clean data; without it the
+    un-mixing and the histograms' kurtosis are ruined (so the mask is what matters)."""
+    S, A, X = mixed
+    bad, rows = _with_glitches(rng, X)
+    keep = np.ones(T, bool)
+    keep[rows] = False
+    clean_kurt = np.sort(stats.kurtosis(S, axis=0))  # uniform -1.2, Laplace 3, exponential 6
+    m = DynamicICA(random_state=seed).fit(bad, sample_mask=keep)
+    assert amari_index(m.mixing_, A) < 0.05
+    np.testing.assert_allclose(np.sort(_histogram_kurtosis(m, seed)), clean_kurt, atol=0.6)
+    assert m.n_samples_ == T - rows.size and m.sources_.shape == (T - rows.size, 3)
+    np.testing.assert_array_equal(m.sample_mask_, keep)
+    # the Gaussian mode's covariance comes from the same kept rows
+    np.testing.assert_allclose(m.covariance_, np.cov(X[keep].T, bias=True), rtol=1e-10)
+    naive = DynamicICA(random_state=seed).fit(bad)
+    assert amari_index(naive.mixing_, A) > 0.1
+    assert np.max(_histogram_kurtosis(naive, seed)) > 30
+    assert np.trace(naive.covariance_) > 5 * np.trace(m.covariance_)
+
+
+def test_masked_fit_is_the_fit_on_the_kept_rows(mixed, seed):
+    _, _, X = mixed
+    keep = np.ones(T, bool)
+    keep[100:400] = False
+    keep[::17] = False
+    a = DynamicICA(random_state=seed).fit(X, sample_mask=keep)
+    b = DynamicICA(random_state=seed).fit(X[keep])
+    np.testing.assert_allclose(a.mixing_, b.mixing_, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.sources_, b.sources_, rtol=1e-10, atol=1e-12)
+    for da, db in zip(a.densities_, b.densities_, strict=True):
+        np.testing.assert_allclose(da["probabilities"], db["probabilities"])
+    # an all-True mask is no mask
+    c = DynamicICA(random_state=seed).fit(X, sample_mask=np.ones(T, bool))
+    d = DynamicICA(random_state=seed).fit(X)
+    np.testing.assert_array_equal(c.mixing_, d.mixing_)
+    assert c.ljung_box_["lags"] == d.ljung_box_["lags"]
+    np.testing.assert_array_equal(c.ljung_box_["statistic"], d.ljung_box_["statistic"])
+
+
+def test_masked_whiteness_uses_the_kept_runs_only(rng, seed):
+    """A strongly autocorrelated stretch removed by the mask leaves white innovations
+    white, and no lagged product spans a removed row (the statistic is the pooled test on
+    the kept runs, by hand)."""
+    x = rng.laplace(size=(3000, 2))
+    ar = np.zeros((400, 2))
+    for t in range(1, 400):
+        ar[t] = 0.95 * ar[t - 1] + rng.normal(size=2)
+    x[1000:1400] = ar
+    keep = np.ones(3000, bool)
+    keep[1000:1400] = False
+    keep[[5, 6, 2500]] = False
+    lengths = [1500, 1500]
+    m = DynamicICA(random_state=seed).fit(x, lengths=lengths, sample_mask=keep)
+    assert m.ljung_box_["summary"]["bonferroni_pvalue"] > 0.001
+    # first sequence: [0, 5), [7, 1000), [1400, 1500); second: [1500, 2500), [2501, 3000)
+    runs = [5, 993, 100, 1000, 499]
+    q, _ = ljung_box(x[keep], lags=m.ljung_box_["lags"], lengths=runs)
+    np.testing.assert_allclose(m.ljung_box_["statistic"], q, rtol=1e-12)
+    assert ljung_box(x, lags=20, lengths=lengths).pvalue.min() < 1e-6  # unmasked: not white
+
+
+def test_robust_outliers_finds_the_glitches(mixed, rng):
+    _, _, X = mixed
+    bad, rows = _with_glitches(rng, X)
+    flagged = robust_outliers(bad)
+    assert set(rows) <= set(np.flatnonzero(flagged))
+    # the glitches flag no more ordinary rows than the clean data's own tails (< 0.5 %)
+    clean = robust_outliers(X).sum()
+    assert clean <= 0.005 * T
+    assert flagged.sum() - rows.size <= clean + 3
+    # a Gaussian loses (almost) nothing at the default k = 7; a mask defines the reference
+    g = rng.normal(size=(20_000, 10)) @ _mixing(rng, 10).T
+    assert robust_outliers(g).sum() == 0
+    ref = np.ones(20_000, bool)
+    ref[:10_000] = False
+    assert robust_outliers(g, 3.0, ref).mean() == pytest.approx(1 - (1 - 0.0027) ** 10, abs=0.01)
+
+
+def test_sample_mask_errors(mixed):
+    _, _, X = mixed
+    with pytest.raises(InvalidSignalError, match="sample_mask must be a boolean array"):
+        DynamicICA().fit(X, sample_mask=np.ones(T))
+    with pytest.raises(InvalidSignalError, match="sample_mask must be a boolean array"):
+        DynamicICA().fit(X, sample_mask=np.ones(T - 1, bool))
+    keep = np.zeros(T, bool)
+    keep[:49] = True
+    with pytest.raises(InsufficientDataError, match=f"got T=49 kept of {T}"):
+        DynamicICA().fit(X, sample_mask=keep)
+    with pytest.raises(InvalidSignalError, match="threshold"):
+        robust_outliers(X, threshold=0.0)
+    with pytest.raises(InvalidSignalError, match="mask must be a boolean"):
+        robust_outliers(X, mask=np.ones(3, bool))

@@ -333,7 +333,10 @@ def robust_outliers(
     rows (channels decorrelated, so a glitch that moves several correlated coordinates
     together is seen in one channel); the median and ``1.4826 * MAD`` (the standard deviation
     for a Gaussian) of each channel are not moved by the outliers themselves, whatever the
-    covariance did. Why ``k = 7``: a Gaussian channel exceeds it with probability 3e-12, and
+    covariance did. The rule runs twice, the second time whitened with the covariance of the
+    rows the first pass kept, so that a few huge glitches (which dominate the covariance and
+    so choose the whitening's rotation) do not change which ordinary rows are flagged.
+    Why ``k = 7``: a Gaussian channel exceeds it with probability 3e-12, and
     a Laplace channel (excess kurtosis 3, the kind of non-Gaussian innovation eq. (10) is
     there to model; ``1.4826 * MAD = 1.028 b`` for scale ``b``) with probability
     ``exp(-7.19) = 7.5e-4``, so genuine heavy tails lose less than 0.1 % per channel, while a
@@ -359,6 +362,14 @@ def robust_outliers(
             f"robust_outliers needs at least 2 rows in mask to estimate a scale, got "
             f"{int(m.sum())}."
         )
+    flagged = _outlier_pass(X, k, m)
+    ref = m & ~flagged
+    if int(ref.sum()) >= 2:  # again, whitened without the outliers' share of the covariance
+        flagged = _outlier_pass(X, k, ref)
+    return flagged
+
+
+def _outlier_pass(X: NDArray[np.float64], k: float, m: NDArray[np.bool_]) -> NDArray[np.bool_]:
     ref = X[m]
     mu = ref.mean(axis=0)
     evals, evecs = np.linalg.eigh(np.cov(ref.T, bias=True).reshape(X.shape[1], X.shape[1]))
