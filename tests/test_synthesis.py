@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -13,6 +17,7 @@ from facedyn.errors import (
     CorruptModelError,
     FacedynError,
 )
+from facedyn.ica import DynamicICA
 from facedyn.media import Audio
 from facedyn.synthesis import (
     FaceModel,
@@ -21,6 +26,7 @@ from facedyn.synthesis import (
     TrainingClip,
     fit_face_model,
     load_face_model,
+    start_distribution,
 )
 from facedyn.tracking import Tracks
 
@@ -181,3 +187,150 @@ def test_bad_inputs(fitted, tmp_path):
     bad.write_bytes(b"not a model at all")
     with pytest.raises(CorruptModelError, match=str(bad)):
         load_face_model(bad)
+
+
+# --- calibrated samples ----------------------------------------------------------------------
+def _known_start(model, seed):
+    """The fitted model with a known stochastic subsystem, known clip offsets (lengths so
+    long that they carry no estimation noise) and known Laplace innovations."""
+    rng = np.random.default_rng(seed)
+    system = copy.deepcopy(model.system)
+    system.A_s_ = np.array([[0.9, 0.2], [0.0, -0.6]])
+    system.K_s_ = np.array([[0.8, 0.1], [-0.3, 0.5]])
+    system.C_s_ = np.array([[1.0, 0.5], [-0.4, 1.0]])
+    a, b = np.array([1.5, -0.5]), np.array([0.3, 1.0])
+    system.offsets_ = [a, -a, b, -b]  # covariance (2 a a^T + 2 b b^T) / 3
+    system.sequence_lengths_ = [10**12] * 4
+    D = np.array([[0.6, 0.2], [-0.1, 0.4]])
+    ica = DynamicICA(random_state=seed).fit(rng.laplace(size=(20_000, 2)) @ D.T)
+    offset_cov = (2 * np.outer(a, a) + 2 * np.outer(b, b)) / 3
+    # stationary state covariance by its series, sum_j A^j K Re K^T (A^j)^T
+    Re = ica.covariance_
+    P, Aj = np.zeros((2, 2)), np.eye(2)
+    for _ in range(500):
+        P += Aj @ system.K_s_ @ Re @ system.K_s_.T @ Aj.T
+        Aj = system.A_s_ @ Aj
+    expected = offset_cov + system.C_s_ @ P @ system.C_s_.T + Re
+    return dataclasses.replace(model, system=system, ica=ica), expected, Re
+
+
+@pytest.mark.parametrize("mode", ["full", "gaussian"])
+def test_calibrated_spread_is_offsets_plus_stationary_state(fitted, seed, mode):
+    """y(0) of many samples spreads as offset cov + C_s P C_s^T + Re, and stays so (the
+    start is stationary); uncalibrated, y(0) spreads only as Re."""
+    model, expected, Re = _known_start(fitted[0], seed)
+    u = np.tile(model.system.u_mean_, (10, 1))
+    synth = Synthesizer(model, mode=mode, seed=seed)
+    y = synth.synthesize_input(u, n_samples=2000).y  # (n, T, p); variance s.e. ~3 %
+    np.testing.assert_allclose(np.cov(y[:, 0].T), expected, rtol=0.12, atol=0.03)
+    np.testing.assert_allclose(np.cov(y[:, -1].T), expected, rtol=0.12, atol=0.03)
+    np.testing.assert_allclose(synth.start_.output_cov(model.system), expected, rtol=0.02)
+    old = Synthesizer(model, mode=mode, seed=seed, calibrated=False)
+    y0 = old.synthesize_input(u[:1], n_samples=2000).y[:, 0]
+    np.testing.assert_allclose(np.cov(y0.T), Re, rtol=0.12, atol=0.03)
+    assert np.trace(expected) > 3 * np.trace(Re)  # so the two checks can tell them apart
+
+
+def test_offset_spread_less_its_estimation_noise(seed):
+    """Fitted offsets are true offsets plus the mean of the stochastic output over the
+    sequence: start_distribution takes out S(0)/T and recovers the true spread."""
+    rng = np.random.default_rng(seed)
+    A = np.array([[0.7, 0.0], [0.2, -0.5]])
+    K = np.array([[0.5, 0.2], [0.0, 0.6]])
+    C = np.eye(2)
+    Re = np.array([[1.0, 0.3], [0.3, 0.5]])
+    n_seq, T = 600, 200
+    true = rng.multivariate_normal(np.zeros(2), np.diag([0.04, 0.01]), size=n_seq)
+    L = np.linalg.cholesky(Re)
+    x, total = np.zeros((n_seq, 2)), np.zeros((n_seq, 2))  # all sequences side by side
+    for t in range(T + 100):
+        e = rng.standard_normal((n_seq, 2)) @ L.T
+        if t >= 100:  # after a burn-in: stationary
+            total += x @ C.T + e
+        x = x @ A.T + e @ K.T
+    fo = true + total / T
+    fo -= fo.mean(axis=0)
+    system = SimpleNamespace(
+        A_s_=A,
+        K_s_=K,
+        C_s_=C,
+        C_d_=np.zeros((2, 1)),
+        innovation_cov_=Re,
+        offsets_=list(fo),
+        sequence_lengths_=[T] * n_seq,
+    )
+    ica = SimpleNamespace(mixing_=L, covariance_=Re, mean_=np.zeros(2))
+    st = start_distribution(system, ica, "full")
+    noise = np.cov((fo - (true - true.mean(axis=0))).T)
+    np.testing.assert_allclose(st.offset_noise_cov, noise, rtol=0.15, atol=0.001)
+    np.testing.assert_allclose(st.offset_cov, np.cov(true.T), rtol=0.25, atol=0.004)
+    assert np.trace(st.offset_noise_cov) > 0.5 * np.trace(np.cov(true.T))  # it matters
+
+
+def _old_samples(model, mode, seed, u, n):
+    """The samples as they were before calibration: x_s = 0, the typical clip's offset."""
+    s, out = model.system, []
+    for i in range(n):
+        rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(i + 1)[i])
+        if mode == "full":
+            e = model.ica.sample_innovations(u.shape[0], rng)
+        else:
+            e = model.ica.gaussian_sample_innovations(u.shape[0], rng)
+        xd, xs = np.zeros(s.A_d_.shape[0]), np.zeros(s.A_s_.shape[0])
+        y = np.empty((u.shape[0], s.C_d_.shape[0]))
+        for t in range(u.shape[0]):
+            uc = u[t] - s.u_mean_
+            y[t] = s.C_d_ @ xd + s.D_d_ @ uc + s.C_s_ @ xs + e[t] + s.y_mean_
+            xd = s.A_d_ @ xd + s.B_d_ @ uc
+            xs = s.A_s_ @ xs + s.K_s_ @ e[t]
+        out.append(y)
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("mode", ["full", "gaussian"])
+def test_uncalibrated_reproduces_the_old_samples(fitted, mode):
+    model, _, _, test_audio = fitted
+    old = Synthesizer(model, mode=mode, seed=4, calibrated=False).synthesize(test_audio, 3)
+    np.testing.assert_array_equal(old.y, _old_samples(model, mode, 4, old.u, 3))
+    new = Synthesizer(model, mode=mode, seed=4).synthesize(test_audio, 3)
+    assert not np.allclose(new.y, old.y)
+    det = Synthesizer(model, mode="deterministic").synthesize(test_audio)
+    det_old = Synthesizer(model, mode="deterministic", calibrated=False).synthesize(test_audio)
+    np.testing.assert_array_equal(det.y, det_old.y)
+
+
+@pytest.mark.parametrize("mode", ["full", "gaussian"])
+def test_calibrated_seeds_batch_and_streams_agree(fitted, mode):
+    model, _, _, test_audio = fitted
+    a = Synthesizer(model, mode=mode, seed=8).synthesize(test_audio, n_samples=3)
+    b = Synthesizer(model, mode=mode, seed=8).synthesize(test_audio, n_samples=3)
+    np.testing.assert_array_equal(a.points, b.points)
+    c = Synthesizer(model, mode=mode, seed=9).synthesize(test_audio, n_samples=3)
+    assert not np.allclose(a.points[0], c.points[0])
+    # a batch of N is N separate runs: sample i streamed with Synthesizer(sample=i)
+    for i in range(3):
+        one = Synthesizer(model, mode=mode, seed=8, sample=i)
+        one.start(test_audio.rate)
+        out = np.concatenate([one.step(test_audio.samples), one.finish()])
+        np.testing.assert_allclose(out, a.points[i], rtol=0, atol=1e-9)
+    # and the first samples of a longer batch are the shorter batch
+    d = Synthesizer(model, mode=mode, seed=8).synthesize(test_audio, n_samples=5)
+    np.testing.assert_array_equal(d.points[:3], a.points)
+
+
+def test_calibrated_start_errors(fitted):
+    model = fitted[0]
+    system = copy.deepcopy(model.system)
+    system.A_s_ = np.eye(system.A_s_.shape[0]) if system.A_s_.size else np.eye(1)
+    if system.K_s_.shape[0] != system.A_s_.shape[0]:
+        system.K_s_ = np.ones((1, system.C_d_.shape[0]))
+        system.C_s_ = np.ones((system.C_d_.shape[0], 1))
+    unstable = dataclasses.replace(model, system=system)
+    with pytest.raises(FacedynError, match="calibrated=False"):
+        Synthesizer(unstable)
+    Synthesizer(unstable, calibrated=False)
+    Synthesizer(unstable, mode="deterministic")
+    with pytest.raises(FacedynError, match="sampled modes"):
+        start_distribution(model.system, model.ica, "deterministic")
+    with pytest.raises(FacedynError, match=r"shape \(T, "):
+        Synthesizer(model).synthesize_input(np.zeros((5, 99)))
