@@ -334,3 +334,51 @@ def test_calibrated_start_errors(fitted):
         start_distribution(model.system, model.ica, "deterministic")
     with pytest.raises(FacedynError, match=r"shape \(T, "):
         Synthesizer(model).synthesize_input(np.zeros((5, 99)))
+
+
+# --- robust innovations in fit_face_model ------------------------------------------------------
+def test_innovation_exclusions_are_counted(tmp_path):
+    """Filled frames, start frames and glitches stay out of the ICA, counted once each."""
+    rng = np.random.default_rng(7)
+    tracks, audio = _dataset(rng, T=1200)
+    n_train = 600
+    valid = np.ones(tracks.points.shape[:2], bool)
+    filled_frames = np.array([3, 40, 41, 200, 333, 500])  # frame 3 is also a start frame
+    valid[filled_frames, 5] = False
+    glitch_frames = np.array([120, 260, 410])
+    pts = tracks.points.copy()
+    pts[glitch_frames] += 25.0 * tracks.points[:n_train].std(axis=0)  # a tracker jump
+    tracks = dataclasses.replace(tracks, points=pts, valid=valid)
+    clip = TrainingClip(tracks, audio, (0, n_train))
+    params = FitParams(textures=False, seed=1, innovation_start_frames=8)
+    model = fit_face_model([clip], AudioParams(lead_ms=0.0), params)
+    counts = model.metadata["innovations"]
+    assert counts["total"] == n_train and counts["start_frames"] == 8
+    assert counts["excluded_filled"] == filled_frames.size
+    assert counts["excluded_start"] == 8 - 1  # frame 3 counted as filled
+    assert counts["threshold"] == 7.0 and counts["fallback"] is False
+    keep = model.ica.sample_mask_
+    assert not keep[filled_frames].any() and not keep[:8].any()
+    assert not keep[glitch_frames].any()
+    # the glitches (and the predictor's response to them next frame), little else
+    assert 3 <= counts["excluded_outliers"] <= 12
+    assert counts["kept"] == int(keep.sum()) == n_train - (
+        counts["excluded_filled"] + counts["excluded_start"] + counts["excluded_outliers"]
+    )
+    assert np.max(np.abs(model.ica.kurtosis_)) < 10
+    path = tmp_path / "model.npz"
+    model.save(path)
+    assert load_face_model(path).metadata["innovations"] == counts
+    # everything kept: the ICA of all innovations, as before the rule
+    loose = FitParams(
+        textures=False,
+        seed=1,
+        innovation_start_frames=0,
+        innovation_max_filled=1.0,
+        innovation_outlier_threshold=None,
+    )
+    every = fit_face_model([clip], AudioParams(lead_ms=0.0), loose)
+    c = every.metadata["innovations"]
+    assert c["kept"] == n_train and c["excluded_outliers"] == c["excluded_filled"] == 0
+    assert every.ica.sample_mask_.all()
+    assert np.max(np.abs(every.ica.kurtosis_)) > 20  # the glitches rule the densities
