@@ -268,7 +268,10 @@ def test_offset_spread_less_its_estimation_noise(seed):
 
 
 def _old_samples(model, mode, seed, u, n):
-    """The samples as they were before calibration: x_s = 0, the typical clip's offset."""
+    """The samples as they were before calibration: x_s = 0, the typical clip's offset (the
+    deterministic state at rest for the first input, as the model's det_initial says)."""
+    from facedyn.sysid import rest_state
+
     s, out = model.system, []
     for i in range(n):
         rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(i + 1)[i])
@@ -276,7 +279,7 @@ def _old_samples(model, mode, seed, u, n):
             e = model.ica.sample_innovations(u.shape[0], rng)
         else:
             e = model.ica.gaussian_sample_innovations(u.shape[0], rng)
-        xd, xs = np.zeros(s.A_d_.shape[0]), np.zeros(s.A_s_.shape[0])
+        xd, xs = rest_state(s.A_d_, s.B_d_, u[0] - s.u_mean_), np.zeros(s.A_s_.shape[0])
         y = np.empty((u.shape[0], s.C_d_.shape[0]))
         for t in range(u.shape[0]):
             uc = u[t] - s.u_mean_

@@ -307,6 +307,7 @@ def _run_synthesize(args: argparse.Namespace) -> None:
         seed=sp.seed,
         mode=args.mode,
         trajectories=args.trajectories,
+        calibrated=sp.calibrated,
     )
     n, t = traj.points.shape[:2]
     written = ", ".join(str(p) for p in (args.out, args.trajectories) if p)

@@ -621,6 +621,7 @@ def evaluate_split(
     n_mouth: int = 8,
     include_baselines: bool = True,
     baselines: tuple[dict[str, Any], dict[str, str]] | None = None,
+    calibrated: bool = True,
 ) -> Evaluation:
     """Score the decoupled model and the baselines on the test part of a split.
 
@@ -681,7 +682,7 @@ def evaluate_split(
     }
     samples.update(_baseline_samples(model, fitted, test_u, S, seed, skipped))
     for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
-        tra = Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T)
+        tra = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(test.audio, ns, n_frames=T)
         samples[mode] = np.asarray(tra.points, dtype=np.float64)
     samples = {m: samples[m] for m in METHODS if m in samples}
     ev = score_methods(
@@ -969,6 +970,7 @@ def evaluate_observed(
     include_baselines: bool = True,
     baselines: tuple[dict[str, Any], dict[str, str]] | None = None,
     observed_seconds: float = OBSERVED_SECONDS,
+    calibrated: bool = True,
 ) -> Evaluation:
     """The observed-start protocol: the first ``observed_seconds`` of the test part are seen.
 
@@ -1034,7 +1036,7 @@ def evaluate_observed(
     shape, ica = model.shape, model.ica
     for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
         cold[mode] = np.asarray(
-            Synthesizer(model, mode=mode, seed=seed).synthesize(test.audio, ns, n_frames=T).points
+            Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(test.audio, ns, n_frames=T).points
         )
         runs = []
         for i in range(ns):

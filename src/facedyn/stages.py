@@ -352,6 +352,7 @@ def synthesize_audio(
     mode: str = "full",
     trajectories: PathLike | None = None,
     n_frames: int | None = None,
+    calibrated: bool = True,
 ):
     """Synthesize motion for ``sound`` with a saved model; write the video and/or trajectories.
 
@@ -364,7 +365,7 @@ def synthesize_audio(
 
     model = load_face_model(model_path)
     audio = read_audio(sound)
-    traj = Synthesizer(model, mode=mode, seed=seed).synthesize(
+    traj = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
         audio, samples, n_frames, progress=True
     )
     if trajectories is not None:
@@ -480,6 +481,7 @@ def evaluate_clip(
     truth: PathLike | None = None,
     baselines: PathLike | None = None,
     out_observed_tsv: PathLike | None = None,
+    calibrated: bool = True,
 ):
     """Cross-validate a model on one test clip against the baselines; write the metrics.
 
@@ -521,7 +523,9 @@ def evaluate_clip(
         landmarks=ep.landmarks,
     )
     fitted = load_baselines(baselines) if baselines is not None else None
-    ev = evaluate_split(model, train, part, ep, seed=seed, baselines=fitted)
+    ev = evaluate_split(
+        model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated
+    )
     meta = dict(ev.meta)
     meta["test_frames"] = [int(a), int(b)]
     meta["excluded"] = dict(meta["excluded"], frames_without_sound=int(test_tr.n_frames - b))
@@ -535,7 +539,9 @@ def evaluate_clip(
     if out_observed_tsv is not None:
         from facedyn.protocol import evaluate_observed
 
-        obs = evaluate_observed(model, train, part, ep, seed=seed, baselines=fitted)
+        obs = evaluate_observed(
+            model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated
+        )
         with atomic_path(out_observed_tsv) as tmp:
             obs.table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
     spectra = ev.spectra
@@ -567,13 +573,14 @@ def synthesize_test(
     samples: int = 5,
     seed: int = 0,
     mode: str = "full",
+    calibrated: bool = True,
 ):
     """Synthesize the test part of a clip from its speech; write the trajectories (.npz)."""
     from facedyn.synthesis import Synthesizer, load_face_model
 
     model = load_face_model(model_path)
     _, (a, b), audio = _test_part(model, tracks, sound, split)
-    traj = Synthesizer(model, mode=mode, seed=seed).synthesize(
+    traj = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
         audio, samples, n_frames=b - a, progress=True
     )
     traj.save(out)
@@ -854,6 +861,26 @@ def summarize(
             c.to_csv(tmp, sep="\t", index=False)
     if html is not None:
         _comparison_html(table, html, ref)
+
+
+def observed_summary(tables: list[PathLike], out: PathLike) -> None:
+    """The cold- and observed-start protocols over a dataset's test clips: each column's mean
+    over the clips per protocol and method (``clips``: how many scored it), one TSV."""
+    import pandas as pd
+
+    frames = [pd.read_csv(t, sep="\t") for t in tables]
+    df = pd.concat(frames, ignore_index=True)
+    keys = ["protocol", "method"]
+    cols = [c for c in df.columns if c not in keys]
+    order = {m: i for i, m in enumerate(dict.fromkeys(df["method"]))}
+    g = df.groupby(keys, sort=False)
+    mean = g[cols].mean(numeric_only=True).reset_index()
+    mean.insert(2, "clips", g.size().to_numpy())
+    mean = mean.sort_values(
+        ["protocol", "method"], key=lambda c: c.map(order) if c.name == "method" else c
+    )
+    with atomic_path(out) as tmp:
+        mean.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
 
 
 def _comparison_rows(table, reference: str, wins: str = "wins {} %") -> str:

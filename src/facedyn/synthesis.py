@@ -60,7 +60,7 @@ from facedyn.media import Audio
 from facedyn.model import FacedynModel, load_model, register_component, save_model
 from facedyn.render import TextureRenderer, triangulate
 from facedyn.shape import ShapePCA
-from facedyn.sysid import DecoupledSubspaceID
+from facedyn.sysid import DecoupledSubspaceID, rest_state
 from facedyn.tracking import TrackingParams, Tracks
 
 __all__ = [
@@ -148,6 +148,15 @@ class FitParams:
         deviations from its median are left out of the dynamic ICA (see
         :func:`facedyn.ica.robust_outliers`: a Gaussian loses 3e-12 per channel, a Laplace
         7.5e-4). None: no outlier rule.
+    det_initial : {"rest", "fitted"}, default "rest"
+        How a held-out clip is scored when the look-ahead, horizon and orders are chosen
+        (and how synthesis starts the deterministic state): ``"rest"`` exactly as a test clip
+        is synthesized, the state at rest for its first input and a typical training clip's
+        level; ``"fitted"``, the earlier protocol, fits the held-out clip's offset on that clip
+        and starts its state at zero (see :class:`facedyn.sysid.DecoupledSubspaceID`).
+    order_rule : {"min", "one_se"}, default "min"
+        The cross-validated order: the held-out minimum, or the smallest within one standard
+        error of it (the earlier rule, which kept ``n_det = 1`` on GRID s1).
     """
 
     n_det: int | None = None
@@ -166,6 +175,8 @@ class FitParams:
     innovation_max_filled: float = 0.0
     innovation_start_frames: int | None = None
     innovation_outlier_threshold: float | None = OUTLIER_THRESHOLD
+    det_initial: str = "rest"
+    order_rule: str = "min"
 
 
 @dataclass(frozen=True)
@@ -438,8 +449,8 @@ def system_estimator(params: FitParams, fps: float, **overrides: Any) -> Decoupl
         max_horizon=max(2, round(fps * params.horizon_seconds)),
         stabilize=True,
         output_weights="equal",
-        det_initial="rest",
-        order_rule="min",
+        det_initial=params.det_initial,
+        order_rule=params.order_rule,
     )
     if params.method is not None:
         kw["method"] = params.method
@@ -1092,8 +1103,11 @@ class Synthesizer:
         stochastic state and clip offset; calibrated samples draw the last two from ``rng``."""
         s = self.model.system
         p = s.C_d_.shape[0]
+        # a model identified with det_initial="rest" starts its deterministic state at rest for
+        # the first input (set by _advance, which sees it), as its cross-validation scored it
+        rest = getattr(s, "det_initial", "fitted") == "rest"
         state = {
-            "xd": np.zeros(s.A_d_.shape[0]),
+            "xd": None if rest else np.zeros(s.A_d_.shape[0]),
             "xs": np.zeros(s.A_s_.shape[0]),
             "offset": np.zeros(p),
         }
@@ -1109,6 +1123,8 @@ class Synthesizer:
         uc = u - s.u_mean_
         out = np.empty((u.shape[0], s.C_d_.shape[0]))
         xd, xs = state["xd"], state["xs"]
+        if xd is None:
+            xd = rest_state(s.A_d_, s.B_d_, uc[0]) if u.shape[0] else None
         level = s.y_mean_ + state["offset"]
         for t in range(u.shape[0]):
             out[t] = s.C_d_ @ xd + s.D_d_ @ uc[t] + s.C_s_ @ xs + e[t] + level

@@ -821,7 +821,9 @@ class DecoupledSubspaceID(BaseEstimator):
         ----------
         u : ndarray of shape (T, m) (or a list; then ``x0`` and ``offset`` are lists or None)
         x0 : ndarray of shape (n_det,) or None
-            Initial deterministic state (zeros if None), e.g. ``initial_states_[k]``.
+            Initial deterministic state, e.g. ``initial_states_[k]``; None: at rest for the
+            first input with ``det_initial="rest"`` (what synthesis of a new clip does), else
+            zeros.
         offset : ndarray of shape (p,) or None
             The sequence's offset relative to ``y_mean_`` (None: 0, a typical sequence), e.g.
             ``offsets_[k]``.
@@ -835,13 +837,17 @@ class DecoupledSubspaceID(BaseEstimator):
         x0s = x0 if (was_list and x0 is not None) else [x0] * len(us)
         offs = offset if (was_list and offset is not None) else [offset] * len(us)
         out = []
+        rest = getattr(self, "det_initial", "fitted") == "rest"
         for a, x, c in zip(us, x0s, offs, strict=True):
+            ua = a - self.u_mean_
+            if x is None and rest:
+                x = rest_state(self.A_d_, self.B_d_, ua[0])
             yd = _ss.simulate(
                 self.A_d_,
                 self.B_d_,
                 self.C_d_,
                 self.D_d_,
-                a - self.u_mean_,
+                ua,
                 None if x is None else np.asarray(x, dtype=float),
             )
             out.append(yd + self.y_mean_ + (0.0 if c is None else np.asarray(c, dtype=float)))

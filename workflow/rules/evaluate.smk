@@ -48,10 +48,12 @@ rule evaluate:
         json="results/{dataset}/test/{clip}/metrics.json",
         npz="results/{dataset}/test/{clip}/evaluation.npz",
         units="results/{dataset}/test/{clip}/units.tsv",
+        observed="results/{dataset}/test/{clip}/observed.tsv",
     params:
         split=setting("split"),
         evaluate=setting("evaluate"),
         seed=setting("synthesis", "seed"),
+        calibrated=setting("synthesis", "calibrated"),
     resources:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
@@ -142,6 +144,7 @@ rule metrics_summary:
     input:
         tables=per_test("results/{dataset}/test/{clip}/metrics.tsv"),
         units=per_test("results/{dataset}/test/{clip}/units.tsv"),
+        observed=per_test("results/{dataset}/test/{clip}/observed.tsv"),
         model=rules.fit.output.summary,
     output:
         tsv=report(
@@ -164,6 +167,13 @@ rule metrics_summary:
             category="5. Evaluation",
             subcategory="{dataset}",
             labels={"table": "the paper's claims and the goals, true or false"},
+        ),
+        observed=report(
+            "results/{dataset}/metrics_observed.tsv",
+            caption="../report/metrics_observed.rst",
+            category="5. Evaluation",
+            subcategory="{dataset}",
+            labels={"table": "cold start against observed start (first 0.2 s seen)"},
         ),
     params:
         evaluate=setting("evaluate"),

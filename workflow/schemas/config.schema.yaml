@@ -392,6 +392,14 @@ properties:
         exclusiveMinimum: 0
         description: Innovations with a whitened channel beyond this many robust SDs (1.4826 MAD) of its median are left out of the dynamic ICA; null = keep them.
         default: 7.0
+      det_initial:
+        enum: [rest, fitted]
+        description: "How cross-validation scores a held-out clip and synthesis starts the deterministic state: rest (as a test clip runs, state at rest for the first input, a typical training level) or fitted (the earlier protocol: the held-out clip's own offset, state from zero)."
+        default: rest
+      order_rule:
+        enum: [min, one_se]
+        description: The cross-validated order is the held-out minimum (min) or the smallest within one standard error of it (one_se).
+        default: min
   synthesis:
     type: object
     description: Synthesis of the test part from its speech.

@@ -21,4 +21,6 @@ run_logged(
     video=sm.input.video,
     truth=sm.input.truth or None,
     baselines=sm.input.baselines,
+    out_observed_tsv=sm.output.observed,
+    calibrated=sm.params.calibrated,
 )

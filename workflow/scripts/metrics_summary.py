@@ -1,6 +1,6 @@
 """Snakemake adapter of rule metrics_summary: intervals of every comparison, the claims."""
 
-from facedyn.stages import run_logged, summarize
+from facedyn.stages import observed_summary, run_logged, summarize
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(
@@ -15,3 +15,4 @@ run_logged(
     n_resamples=sm.params.evaluate["bootstrap"],
     seed=sm.params.evaluate["bootstrap_seed"],
 )
+observed_summary(list(sm.input.observed), sm.output.observed)

@@ -13,4 +13,5 @@ run_logged(
     split=sm.params.split,
     samples=sm.params.synthesis["samples"],
     seed=sm.params.synthesis["seed"],
+    calibrated=sm.params.synthesis["calibrated"],
 )
