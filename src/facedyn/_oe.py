@@ -499,11 +499,15 @@ def oe_refine(
 
     notes = []
     A1 = A
-    if _ss.spectral_radius(A) >= radius:
+    rho = _ss.spectral_radius(A)
+    if rho >= radius * (1 - 1e-5):
+        # unstable, or poles on the radius (where steps 1-2 put the ones they stabilised):
+        # pulled just inside, so that the search has room to move them
         A1, moved = _ss.stabilize_matrix(A, radius * (1 - 1e-4))
+        what = "outside" if rho >= radius * (1 + 1e-9) else "on"
         notes.append(
-            f"the start had eigenvalue(s) {np.round(moved, 4).tolist()} outside radius "
-            f"{radius}: stabilised before the search"
+            f"the start had eigenvalue(s) {np.round(moved, 4).tolist()} {what} radius "
+            f"{radius}: moved onto radius {radius * (1 - 1e-4):.6g} before the search"
         )
     # normalised basis: unit-variance inputs, unit mean-square weighted outputs, states of
     # unit covariance along the start's simulation
@@ -535,6 +539,8 @@ def oe_refine(
     nA = n * n
     shapeP = Pn.shape
 
+    # feasible up to rounding (a pole the caller put on the radius stays allowed there)
+    bound = max(radius, _ss.spectral_radius(An) + 1e-12)
     f0 = prob.evaluate(An, Pn, grad=False)[0]
     if not np.isfinite(f0) or f0 <= 0:
         return result(*start, cost_start, 0, False, "the start's projected cost is not finite")
@@ -543,7 +549,7 @@ def oe_refine(
 
     def fun(th):
         Ak = th[:nA].reshape(n, n)
-        if radius < np.inf and _ss.spectral_radius(Ak) >= radius:
+        if bound < np.inf and _ss.spectral_radius(Ak) >= bound:
             return np.inf, np.zeros_like(th)
         f, g, _ = prob.evaluate(Ak, th[nA:].reshape(shapeP))
         if not np.isfinite(f):
@@ -558,19 +564,20 @@ def oe_refine(
     th = best["th"]
     Ab, Pb = th[:nA].reshape(n, n), th[nA:].reshape(shapeP)
     f_end, _, mdl = prob.evaluate(Ab, Pb, grad=False)
-    An_, Bn_, Cn_, Dn_, X0n, csn = mdl
+    An_, Bn_, Cn_, Dn_ = mdl[:4]
     # back to the caller's units and the start's state basis
     Ao = L @ An_ @ np.linalg.inv(L)
     Bo = (L @ Bn_) / su
     Co = (Cn_ @ np.linalg.inv(L)) / sc_out[:, None]
     Do = Dn_ / su / sc_out[:, None]
-    x0o = [L @ x for x in X0n]
-    cso = [c / sc_out for c in csn]
-    cost_end = f_end * sy**2
-    if not cost_end <= cost_start:
+    # the nuisance (and the cost) of the result in the caller's coordinates, by the same
+    # least squares as the start's: exact there even where an unstable model amplifies the
+    # rounding of a change of basis
+    cost_end, x0o, cso = _start_cost(Ao, Bo, Co, Do, us, ys, initial, offsets, w)
+    if not cost_end < cost_start:
         notes.append(
-            f"the search ended at a cost {cost_end:.6g} above the start's {cost_start:.6g}: "
-            f"the start is returned"
+            f"the search found no cost below the start's {cost_start:.6g} (it ended at "
+            f"{cost_end:.6g}): the start is returned"
         )
         return result(*start, cost_start, it, conv, "; ".join([msg, *notes]))
     if not conv and it >= max_iter:

@@ -26,6 +26,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator
 
+from facedyn import _oe
 from facedyn import _subspace as _ss
 from facedyn._validation import check_fitted
 from facedyn.errors import (
@@ -37,8 +38,9 @@ from facedyn.errors import (
 __all__ = ["METHODS", "DecoupledSubspaceID", "OrderCapWarning", "StabilizationWarning"]
 
 Array = NDArray[np.float64]
-#: the two identification methods: the paper's steps, and those steps + PEM refinement
-METHODS = ("paper", "refined")
+#: the identification methods: the paper's steps, those steps + PEM refinement, and those
+#: steps with the deterministic subsystem refined by output error (simulation error)
+METHODS = ("paper", "refined", "oe")
 _CRITERIA = ("auto", "cv", "aic", "bic", "svc")
 _RADIUS = 0.999
 #: the refinement runs when the Jacobian of the longest sequence (samples x outputs x
@@ -117,12 +119,26 @@ class DecoupledSubspaceID(BaseEstimator):
     horizon : int or None, default None
         Number ``s`` of block rows of the future (and of the stochastic past); ``None``
         chooses it from the data length (see Notes), at most ``max_horizon``.
-    method : {"paper", "refined"}, default "refined"
+    method : {"paper", "refined", "oe"}, default "refined"
         ``"paper"``: steps 1-5 of the Notes (the paper's section 4.1). ``"refined"``: the
         same, then the prediction-error refinement (step 6). The default is the method that
         predicted fresh data better on records no reported figure uses
         (``bench/sysid_select.py``: smaller median one-step excess in 7 of 7 cells, e.g.
-        3.7 % against 9.1 % for one record of T = 300 of a 4 + 4 system).
+        3.7 % against 9.1 % for one record of T = 300 of a 4 + 4 system). ``"oe"``: steps
+        1-2, then an output-error refinement of ``(A_d, B_d, C_d, D_d)`` and each
+        sequence's deterministic nuisance that minimises the deterministic SIMULATION error
+        over all training sequences (what synthesis from novel speech is; Ljung 1999,
+        sections 4.2 and 10.2), by variable projection (Golub and Pereyra 2003) with exact
+        adjoint gradients; steps 3 and 5 then run on its residuals as for ``"paper"`` (no
+        joint refinement afterwards). The criterion is the unweighted sum of squares (as the
+        least squares of ``B_d, D_d`` in step 2); ``A_d`` is kept inside radius 0.999 where
+        ``stabilize`` asks for a stable model, else its growth within the 1e12 over the
+        longest sequence that ``stabilize="auto"`` accepts.
+    det_initial : {"fitted", "rest"}, default "fitted"
+        Initial deterministic state of each training sequence in the output-error
+        refinement (``method="oe"`` only): fitted by least squares (as steps 1-2 do), or at
+        rest for the sequence's first input, ``(I - A_d)^{-1} B_d u_k(0)`` (what synthesis
+        of a new clip does; :func:`facedyn.synthesis.fit_face_model` can pass it).
     input_window : int or None, default None
         Number ``P`` of past input lags spanning, with the ``s`` future lags, the input space
         of step 1 (``None`` = the horizon).
@@ -223,6 +239,10 @@ class DecoupledSubspaceID(BaseEstimator):
         so) when the Jacobian of the longest sequence would exceed 2e7 entries (T <~ 6000
         for p = 10 and 6 + 6 states), when one Gauss-Newton step would exceed 2e11
         multiply-adds, or when both orders are 0.
+        With ``method="oe"``: the output-error refinement's ``{"ran", "reason" (the
+        optimiser's message), "steps" (iterations), "cost_start", "cost_end" (weighted
+        training simulation error before and after, ``cost_end <= cost_start``),
+        "converged", "initial"}``.
 
     Notes
     -----
@@ -329,7 +349,10 @@ class DecoupledSubspaceID(BaseEstimator):
     H. Akaike, "A new look at the statistical model identification", IEEE TAC 19 (1974).
     L. Breiman, J. Friedman, R. Olshen, C. Stone, "Classification and Regression Trees",
     Wadsworth 1984 (the one-standard-error rule).
-    L. Ljung, "System Identification: Theory for the User", 2nd ed., Prentice Hall 1999.
+    L. Ljung, "System Identification: Theory for the User", 2nd ed., Prentice Hall 1999
+    (ch. 4 and 10: output-error models).
+    G. Golub, V. Pereyra, "Separable nonlinear least squares: the variable projection method
+    and its applications", Inverse Problems 19 (2003) R1-R26.
     """
 
     def __init__(
@@ -350,6 +373,7 @@ class DecoupledSubspaceID(BaseEstimator):
         refine_steps: int = 5,
         cv_folds: int = 5,
         output_weights: str = "standardized",
+        det_initial: str = "fitted",
     ) -> None:
         self.n_det = n_det
         self.n_stoch = n_stoch
@@ -367,6 +391,7 @@ class DecoupledSubspaceID(BaseEstimator):
         self.refine_steps = refine_steps
         self.cv_folds = cv_folds
         self.output_weights = output_weights
+        self.det_initial = det_initial
 
     # ------------------------------------------------------------------ validation
     @staticmethod
@@ -384,7 +409,13 @@ class DecoupledSubspaceID(BaseEstimator):
         self._positive_int("cv_folds", self.cv_folds, 2)
         cap = self._positive_int("max_horizon", self.max_horizon, 2)
         if self.method not in METHODS:
-            raise InvalidSignalError(f"method must be 'paper' or 'refined', got {self.method!r}")
+            raise InvalidSignalError(
+                f"method must be one of {', '.join(map(repr, METHODS))}, got {self.method!r}"
+            )
+        if self.det_initial not in _oe.INITIAL:
+            raise InvalidSignalError(
+                f"det_initial must be 'fitted' or 'rest', got {self.det_initial!r}"
+            )
         if self.order_criterion not in _CRITERIA:
             raise InvalidSignalError(
                 f"order_criterion must be one of {', '.join(map(repr, _CRITERIA))}, got "
@@ -555,6 +586,9 @@ class DecoupledSubspaceID(BaseEstimator):
             self._record_order("n_det", n_det, md, info)
         self.n_det_ = int(n_det)
         A, B, C, D, x0s, cs = sel.det_model(svd, self.n_det_, us, ys, warn=True)
+        oe = self._oe(A, B, C, D, us, ys) if self.method == "oe" else None
+        if oe is not None:
+            (A, B, C, D, x0s, cs), oe_info = oe
         self.A_d_, self.B_d_, self.C_d_, self.D_d_ = A, B, C, D
         # step 3: stochastic component from the deterministic simulation
         yss = sel.stochastic_component((A, B, C, D), us, ys, x0s, cs)
@@ -580,6 +614,8 @@ class DecoupledSubspaceID(BaseEstimator):
             zs.append(_ss.fit_nuisance(th, uk, yk, z, free, Wl))
         # step 6: prediction-error refinement of the whole predictor
         zs = self._refine(us, ys, zs)
+        if oe is not None:
+            self.refinement_ = oe_info
         th = self._theta()
         E = np.concatenate(
             [_ss.decoupled_innovations(th, a, b, z)[0] for a, b, z in zip(us, ys, zs, strict=True)]
@@ -682,6 +718,31 @@ class DecoupledSubspaceID(BaseEstimator):
             setattr(self, k + "_", v)
         self.refinement_ = {"ran": True, "reason": "", "steps": int(self.refine_steps_)}
         return zs
+
+    def _oe(self, A, B, C, D, us, ys):
+        """Output-error refinement of the deterministic subsystem (``method="oe"``): kept
+        inside radius 0.999 where a stable model is required (a pole steps 1-2 put on that
+        radius counts as stable), else within the growth ``"auto"`` accepts (1e12 over the
+        longest sequence)."""
+        stable = self.stabilize is True or (
+            self.stabilize == "auto" and _ss.spectral_radius(A) <= _RADIUS + 1e-9
+        )
+        grow = 1e12 ** (1.0 / max(self.sequence_lengths_))
+        r = _oe.oe_refine(
+            A, B, C, D, us, ys,
+            initial=self.det_initial, offsets=bool(self.offsets),
+            radius=_RADIUS if stable else grow,
+        )  # fmt: skip
+        info = {
+            "ran": True,
+            "reason": r.message,
+            "steps": int(r.iterations),
+            "cost_start": float(r.cost_start),
+            "cost_end": float(r.cost_end),
+            "converged": bool(r.converged),
+            "initial": str(self.det_initial),
+        }
+        return (r.A, r.B, r.C, r.D, r.initial_states, r.offsets), info
 
     @staticmethod
     def _min_phase_gain(A, C, Ks, Sww, Swe, See):
