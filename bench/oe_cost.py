@@ -22,10 +22,16 @@ from facedyn._oe import _Problem, oe_refine
 
 def data(rng, n, K, T, m=4, p=20):
     A = ss.random_stable_matrix(n, rng, 0.5, 0.95)
-    B, C, D = rng.standard_normal((n, m)), rng.standard_normal((p, n)), 0.3 * rng.standard_normal((p, m))
+    B, C, D = (
+        rng.standard_normal((n, m)),
+        rng.standard_normal((p, n)),
+        0.3 * rng.standard_normal((p, m)),
+    )
     us, ys = [], []
     for _ in range(K):
-        u = ss.simulate(0.7 * np.eye(m), np.eye(m), np.eye(m), np.zeros((m, m)), rng.standard_normal((T, m)))
+        u = ss.simulate(
+            0.7 * np.eye(m), np.eye(m), np.eye(m), np.zeros((m, m)), rng.standard_normal((T, m))
+        )
         y = ss.simulate(A, B, C, D, u, np.linalg.solve(np.eye(n) - A, B @ u[0]))
         us.append(u)
         ys.append(y + 0.1 * y.std() * rng.standard_normal(y.shape))

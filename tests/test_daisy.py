@@ -96,7 +96,7 @@ def identify(daisy_dir: Path, name: str, method: str, n_det: int | None = None):
     return est, error(est, u, y)
 
 
-@pytest.mark.parametrize("method", ["paper", "refined"])
+@pytest.mark.parametrize("method", ["paper", "refined", "oe"])
 @pytest.mark.parametrize("name", PUBLISHED)
 def test_daisy_at_or_below_published_moesp(daisy_dir: Path, name: str, method: str) -> None:
     est, err = identify(daisy_dir, name, method)
@@ -131,3 +131,16 @@ def test_daisy_held_out_records_against_a_peer_moesp(daisy_dir: Path, name: str)
     u, y = record(daisy_dir, name)
     peer = peer_moesp_error(u, y, RECORDS[name][2], est.n_det_)
     assert err <= peer, f"{name}: {err:.4f} > SIPPY MOESP {peer:.4f}"
+
+
+@pytest.mark.parametrize("name", list(RECORDS))
+def test_daisy_oe_never_worse_than_paper(daisy_dir: Path, name: str) -> None:
+    """The output-error refinement starts from the paper's estimate and minimises this
+    simulation error (in the 2-norm): at the same order it ends at or below it on every
+    record (measured: ``bench/results/sysid.md``)."""
+    paper, e_paper = identify(daisy_dir, name, "paper")
+    oe, e_oe = identify(daisy_dir, name, "oe")
+    assert oe.n_det_ == paper.n_det_
+    assert oe.refinement_["cost_end"] <= oe.refinement_["cost_start"]
+    assert e_oe <= e_paper, f"{name}: oe {e_oe:.4f} > paper {e_paper:.4f}"
+    print(f"{name}: n_det={paper.n_det_} paper {e_paper:.4f} oe {e_oe:.4f}")

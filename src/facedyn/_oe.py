@@ -184,7 +184,9 @@ class _Problem:
         n = A.shape[0]
         with np.errstate(all="ignore"):
             if not self.loop:
-                xs = _ss.simulate_many(A, B, np.eye(n), np.zeros((n, B.shape[1])), self.us, list(X0))
+                xs = _ss.simulate_many(
+                    A, B, np.eye(n), np.zeros((n, B.shape[1])), self.us, list(X0)
+                )
                 return self._pad(xs)
             BU = self.U @ B.T
             X = np.empty((*self.mask.shape, n))
@@ -471,8 +473,7 @@ def oe_refine(
     w = np.ones(p) if weights is None else np.asarray(weights, dtype=np.float64)
     if w.shape != (p,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise InvalidSignalError(
-            f"weights must be None or {p} positive finite numbers (one per output), got "
-            f"{weights!r}"
+            f"weights must be None or {p} positive finite numbers (one per output), got {weights!r}"
         )
     radius = float(radius)
     if not radius > 0:
@@ -563,7 +564,7 @@ def oe_refine(
         it, conv, msg = _lbfgs(fun, best["th"].copy(), int(max_iter), tol)
     th = best["th"]
     Ab, Pb = th[:nA].reshape(n, n), th[nA:].reshape(shapeP)
-    f_end, _, mdl = prob.evaluate(Ab, Pb, grad=False)
+    mdl = prob.evaluate(Ab, Pb, grad=False)[2]
     An_, Bn_, Cn_, Dn_ = mdl[:4]
     # back to the caller's units and the start's state basis
     Ao = L @ An_ @ np.linalg.inv(L)
