@@ -223,5 +223,5 @@ def test_estimator_det_initial_validated(rng):
     us, ys = _data(rng, sysd, K=10)
     with pytest.raises(InvalidSignalError, match="det_initial must be"):
         DecoupledSubspaceID(n_det=N, n_stoch=0, method="oe", det_initial="zero").fit(us, ys)
-    with pytest.raises(InvalidSignalError, match="method must be one of"):
+    with pytest.raises(InvalidSignalError, match="method must be 'paper' or 'refined' or 'oe'"):
         DecoupledSubspaceID(method="pem").fit(us, ys)

@@ -410,7 +410,7 @@ class DecoupledSubspaceID(BaseEstimator):
         cap = self._positive_int("max_horizon", self.max_horizon, 2)
         if self.method not in METHODS:
             raise InvalidSignalError(
-                f"method must be one of {', '.join(map(repr, METHODS))}, got {self.method!r}"
+                f"method must be 'paper' or 'refined' or 'oe', got {self.method!r}"
             )
         if self.det_initial not in _oe.INITIAL:
             raise InvalidSignalError(
