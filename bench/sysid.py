@@ -317,7 +317,7 @@ def run_daisy(rows):
     for name, (_, _, s, n, published, _) in test_daisy.RECORDS.items():
         u, y = test_daisy.record(DAISY, name)
         row = {"record": name, "s": s, "published_n": n, "published_MOESP": published}
-        for method in ("paper", "refined"):
+        for method in ("paper", "refined", "oe"):
             t0 = time.perf_counter()
             est, err = test_daisy.identify(DAISY, name, method)
             row[f"{method}_n"] = est.n_det_
