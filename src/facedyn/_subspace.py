@@ -345,6 +345,17 @@ def fit_bd_x0(
     NtN = np.zeros((nt, nt))
     Nty = np.zeros(nt)
     keep = []
+    Oinv: dict[int, Array] = {}
+    paths: dict[tuple, list] = {}
+
+    def es(expr: str, *ops: Array) -> Array:
+        """``np.einsum`` with its contraction path computed once per expression and shapes
+        (the same for every sequence of one length)."""
+        key = (expr, *(o.shape for o in ops))
+        if key not in paths:
+            paths[key] = np.einsum_path(expr, *ops, optimize="greedy")[0]
+        return np.einsum(expr, *ops, optimize=paths[key])
+
     r = 0
     O_all = nuisance_regressors(A, C, max(u.shape[0] for u in us), offsets)
     for k, (u, y) in enumerate(zip(us, ys, strict=True)):
@@ -371,10 +382,8 @@ def fit_bd_x0(
             F = Fs[k]
             Ff = F.reshape(T, nB)
             Fh = (Ff.conj().T @ Ff).reshape(n, m, n, m) * Mh[:, None, :, None]
-            N[:nB, :nB] = np.einsum(
-                "la,ljkq,kb->ajbq", Vi.conj(), Fh, Vi, optimize=True
-            ).real.reshape(nB, nB)
-            Ny[:nB] = np.einsum("la,tlj,tl->aj", Vi, F, y @ CV, optimize=True).real.reshape(nB)
+            N[:nB, :nB] = es("la,ljkq,kb->ajbq", Vi.conj(), Fh, Vi).real.reshape(nB, nB)
+            Ny[:nB] = es("la,tlj,tl->aj", Vi, F, y @ CV).real.reshape(nB)
             # nuisance x B: sum_t O(t)^T C V F(t) V^{-1}, with C A^t = C V L^t V^{-1} for x0
             # and the identity for the offset, so O is never multiplied through
             X = np.zeros((nz, n, m), complex)
@@ -389,7 +398,7 @@ def fit_bd_x0(
             OtP[:, :nB] = np.einsum("la,blj->baj", Vi, X).real.reshape(nz, nB)
             if with_d:
                 FU = np.einsum("tlj,tq->ljq", F, u)
-                ZtD = np.einsum("il,la,ljq->ajiq", CV, Vi, FU, optimize=True).real.reshape(nB, nD)
+                ZtD = es("il,la,ljq->ajiq", CV, Vi, FU).real.reshape(nB, nD)
         elif n:
             Z = Zs[k].reshape(T, p, nB)
             Zf = Z.reshape(T * p, nB)
@@ -408,7 +417,9 @@ def fit_bd_x0(
                 (Of.reshape(T, p * nz).T @ u).reshape(p, nz, m).transpose(1, 0, 2).reshape(nz, nD)
             )
         Oty = Of.T @ y.reshape(-1)
-        Oi = np.linalg.pinv(Of.T @ Of)
+        if T not in Oinv:  # the same for every sequence of this length
+            Oinv[T] = np.linalg.pinv(Of.T @ Of)
+        Oi = Oinv[T]
         NtN += N - OtP.T @ Oi @ OtP
         Nty += Ny - OtP.T @ Oi @ Oty
         keep.append((Oi, OtP, Oty))

@@ -33,6 +33,10 @@ from facedyn.sysid import DecoupledSubspaceID
 __all__ = ["LookaheadChoice", "choose_lookahead", "lead_candidates", "horizon_candidates"]
 
 Array = NDArray[np.float64]
+#: the orders each (lead, horizon) candidate is scored at (a coarse grid: every order at every
+#: candidate would cost minutes per fit); the order itself is then chosen on every candidate
+#: order at the chosen lead and horizon
+SEARCH_ORDERS = (0, 1, 2, 4, 6, 8, 12, 16)
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,10 @@ def choose_lookahead(
             if lead not in cache:
                 cache[lead] = inputs(lead)
             try:
-                cv = estimator(h).deterministic_cv(cache[lead], list(ys))
+                est = estimator(h)
+                cv = est.deterministic_cv(
+                    cache[lead], list(ys), orders=[n_det] if n_det is not None else SEARCH_ORDERS
+                )
             except InsufficientDataError as exc:
                 reasons.append(f"horizon {h}: {exc}")
                 rows[key] = {"lead_ms": lead, "horizon": h, "n_det": None, "score": None}

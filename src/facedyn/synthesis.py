@@ -105,9 +105,13 @@ class FitParams:
         together with the look-ahead and ``n_det`` by leave-clips-out cross-validation
         (:mod:`facedyn.lookahead`); 0.2 s, the earlier fixed value, kept the model's memory to
         one syllable.
-    method : {"paper", "refined"} or None
-        Identification method (None: the default of
-        :class:`facedyn.sysid.DecoupledSubspaceID`).
+    method : {"paper", "refined", "oe"} or None
+        Identification method (:class:`facedyn.sysid.DecoupledSubspaceID`): the paper's steps
+        alone, with the prediction-error refinement of the whole model, or with the
+        output-error refinement of the deterministic subsystem (its simulation error, what
+        synthesis from novel speech is). None: ``"paper"`` or ``"oe"``, whichever simulates
+        held-out training clips better in the cross-validation that chose the look-ahead
+        (recorded in ``metadata["method_choice"]``).
     shape_components : int or None
         Number ``kw`` of shape coordinates y(t) (None: by ``shape_variance``, at most
         ``max_shape_components``).
@@ -432,6 +436,25 @@ def _horizons(params: FitParams, fps: float, ys: list[NDArray[np.float64]], m: i
     return [h for h in cands if h <= cap] or [min(cands[0], cap)]
 
 
+def _choose_method(params, fps, us, ys, horizon, n_det, choice) -> tuple[str, dict | None]:
+    """``"paper"`` or ``"oe"``, whichever simulates held-out clips better at the chosen
+    look-ahead, horizon and ``n_det`` (the same leave-clips-out cross-validation, each fold's
+    model refined by output error for ``"oe"``); ``"paper"`` when no cross-validation runs."""
+    if choice is None or choice.horizon is None or not n_det:
+        return "paper", None
+    scores = {"paper": float(choice.score)}
+    try:
+        cv = system_estimator(
+            params, fps, horizon=int(horizon), n_det=None, method="oe", order_criterion="cv"
+        ).deterministic_cv(us, ys, orders=[int(n_det)])
+        v = float(cv["score"][0])
+        scores["oe"] = v if np.isfinite(v) else float("inf")
+    except FacedynError as exc:
+        return "paper", {"paper": scores["paper"], "oe": None, "reason": str(exc)}
+    best = min(scores, key=lambda k: (scores[k], k != "paper"))
+    return best, scores
+
+
 def system_estimator(params: FitParams, fps: float, **overrides: Any) -> DecoupledSubspaceID:
     """The :class:`~facedyn.sysid.DecoupledSubspaceID` that :func:`fit_face_model` fits.
 
@@ -629,7 +652,9 @@ def fit_face_model(
             progress=(lambda msg: _log(progress, f"look-ahead: {msg}")) if progress else None,
         )
         if choice.horizon is not None:
-            horizon, n_det = choice.horizon, choice.n_det
+            # the search scored a coarse grid of orders; the identification chooses n_det
+            # again on every candidate order at the chosen look-ahead and horizon
+            horizon = choice.horizon
         lead = float(choice.lead_ms)
         for what, hit in choice.at_bound.items():
             if hit:
@@ -650,8 +675,17 @@ def fit_face_model(
     basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))
     us = [basis.transform(P) for P in Ps]
     _log(progress, f"speech basis: u_dim = {audio_params.u_dim}, lead {lead:.1f} ms")
+    method, method_choice = params.method, None
+    if method is None:
+        method, method_choice = _choose_method(
+            params, fps, us, ys, horizon, n_det if n_det is not None else choice and choice.n_det,
+            choice,
+        )
+        _log(progress, f"identification method {method} by leave-clips-out CV {method_choice}")
 
-    system = system_estimator(params, fps, horizon=horizon, n_det=n_det).fit(us, ys)
+    system = system_estimator(params, fps, horizon=horizon, n_det=n_det, method=method).fit(
+        us, ys
+    )
     _log(
         progress,
         f"decoupled model: n_det = {system.n_det_}, n_stoch = {system.n_stoch_}, horizon "
@@ -695,6 +729,8 @@ def fit_face_model(
         "corrections": list(getattr(system, "corrections_", [])),
         "order_selection": system.order_selection_,
         "lookahead": None if choice is None else choice.as_dict(),
+        "method": method,
+        "method_choice": method_choice,
         "innovations": innovation_counts,
         "fit_seconds": round(time.perf_counter() - t0, 3),
         "videos": [str(c.video) if c.video else "" for c in clips],

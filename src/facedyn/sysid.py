@@ -656,7 +656,10 @@ class DecoupledSubspaceID(BaseEstimator):
         return self
 
     def deterministic_cv(
-        self, u: ArrayLike | Sequence[ArrayLike], y: ArrayLike | Sequence[ArrayLike]
+        self,
+        u: ArrayLike | Sequence[ArrayLike],
+        y: ArrayLike | Sequence[ArrayLike],
+        orders: Sequence[int] | None = None,
     ) -> dict[str, Any]:
         """Leave-units-out cross-validation of the deterministic simulation at this
         estimator's horizon, for every candidate ``n_det`` (steps 1-2 per fold).
@@ -664,7 +667,9 @@ class DecoupledSubspaceID(BaseEstimator):
         What ``order_criterion="cv"`` computes for ``n_det``, returned instead of acted on, so
         that a caller can choose settings outside the estimator (the speech look-ahead and
         the horizon: :func:`facedyn.lookahead.choose_lookahead`) on the same held-out
-        errors, unit by unit.
+        errors, unit by unit. ``orders`` restricts the candidates (default: every order the
+        horizon allows, :func:`order_candidates`). With ``method="oe"`` each fold's model is
+        refined by output error before it is scored (costly: give ``orders``).
 
         Returns
         -------
@@ -699,8 +704,8 @@ class DecoupledSubspaceID(BaseEstimator):
         sel = _Selection(self, us, ys, s, P, crit, units)
         svd = sel.det_svd(sel.det_gram_all())
         md, _ = self._max_orders(s, P, m, p)
-        cands = order_candidates(md)
-        ss, dof, ok = sel.det_cv(svd, cands)
+        cands = order_candidates(md) if orders is None else [int(n) for n in orders if n <= md]
+        ss, dof, ok = sel.det_cv(svd, cands, refine=self.method == "oe")
         score = ss.sum(axis=1) / dof.sum(axis=1)
         return {
             "orders": cands,
@@ -1061,7 +1066,13 @@ class _Selection:
         """``(B, D, x0s, cs)`` by least squares and the training simulation error's SS."""
         with np.errstate(all="ignore"):
             try:
-                B, D, x0s, cs = _ss.fit_bd_x0(A, C, us, ys, with_d=True, offsets=self.offsets)
+                if self.est.det_initial == "rest" and _ss.spectral_radius(A) < 1.0:
+                    # the model cross-validation and synthesis run: every sequence at rest
+                    B, D, x0s, cs = fit_bd_rest(A, C, us, ys, offsets=self.offsets)
+                else:
+                    B, D, x0s, cs = _ss.fit_bd_x0(
+                        A, C, us, ys, with_d=True, offsets=self.offsets
+                    )
             except (np.linalg.LinAlgError, ValueError):  # an unstable A overflowed
                 return None, np.inf
             res = self.stochastic_component((A, B, C, D), us, ys, x0s, cs)
@@ -1133,13 +1144,13 @@ class _Selection:
         if self.est.det_initial == "rest":
             out = []
             lev = np.zeros(self.p) if level is None else np.asarray(level, float)
-            for k in idx:
-                u, y = self.cus[k], self.cys[k]
-                with np.errstate(all="ignore"):
-                    x0 = rest_state(A, B, u[0])
-                    r = y - lev - _ss.simulate(A, B, C, D, u, x0)
+            uu = [self.cus[k] for k in idx]
+            with np.errstate(all="ignore"):
+                sims = _ss.simulate_many(A, B, C, D, uu, [rest_state(A, B, u[0]) for u in uu])
+                for k, u, yd in zip(idx, uu, sims, strict=True):
+                    r = self.cys[k] - lev - yd
                     ss = float(np.sum(r**2 * self.w))
-                out.append((ss if np.isfinite(ss) else np.inf, u.shape[0] * self.p, r, 0))
+                    out.append((ss if np.isfinite(ss) else np.inf, u.shape[0] * self.p, r, 0))
             return out
         w = 2 * self.s
         out = []
@@ -1167,9 +1178,11 @@ class _Selection:
         w = np.asarray([u.shape[0] for u in us_tr], float)
         return np.sum(w[:, None] * np.asarray(cs), axis=0) / w.sum()
 
-    def det_cv(self, svd, cands) -> tuple[Array, Array, np.ndarray]:
+    def det_cv(self, svd, cands, refine: bool = False) -> tuple[Array, Array, np.ndarray]:
         """Held-out SS and dof of every candidate order on every CV unit (and which
-        candidates are admissible): the deterministic part of the ``"cv"`` criterion."""
+        candidates are admissible): the deterministic part of the ``"cv"`` criterion. With
+        ``refine`` each fold's model is also refined by output error on its training units
+        (``method="oe"``), so the held-out error is that of the method as fitted."""
         ok = self.admissible([_ss.spectral_radius(self.det_ac(svd, n)[0]) for n in cands])
         ss = np.zeros((len(cands), self.Kc))
         dof = np.ones((len(cands), self.Kc))
@@ -1179,6 +1192,12 @@ class _Selection:
                 if not ok[i]:
                     continue
                 A, B, C, D, _x0s, cs = self.det_model(fsvd, n, us_tr, ys_tr, candidate=True)
+                if refine and n:
+                    r = _oe.oe_refine(
+                        A, B, C, D, us_tr, ys_tr,
+                        initial=self.est.det_initial, offsets=self.offsets, radius=_RADIUS,
+                    )  # fmt: skip
+                    A, B, C, D, cs = r.A, r.B, r.C, r.D, r.offsets
                 lev = self.fold_level(us_tr, cs)
                 res = self.det_residuals((A, B, C, D), te, lev)
                 for k, (a, b, *_) in zip(te, res, strict=True):
@@ -1388,6 +1407,124 @@ class _Selection:
     def _residual_cov(es: list[Array]) -> Array:
         E = np.concatenate(es)
         return E.T @ E / E.shape[0]
+
+
+def fit_bd_rest(A: Array, C: Array, us, ys, offsets: bool = True):
+    """``B``, ``D`` (and each sequence's offset) by linear least squares given ``A, C``, every
+    sequence starting at rest for its first input.
+
+    With ``x_k(0) = (I - A)^{-1} B u_k(0)`` the output ``c_k + C x_k(t) + D u_k(t)`` is still
+    linear in ``(vec B, vec D)``: the regressor of ``B[l, j]`` is the input sensitivity plus
+    ``C A^t (I - A)^{-1} e_l u_kj(0)``. The offsets are eliminated by demeaning each sequence
+    (variable projection). All sequences are handled at once (padded to the longest, the
+    padding masked), so the cost hardly grows with their number. This is step 2's least
+    squares for ``det_initial="rest"``: it fits the model that cross-validation and synthesis
+    run, with no free initial state per sequence to absorb what a new clip cannot have.
+    Returns ``(B, D, x0s, cs)`` like :func:`facedyn._subspace.fit_bd_x0`.
+    """
+    n, p, m = A.shape[0], C.shape[0], us[0].shape[1]
+    modal = _ss._modal(A) if n else None
+    if modal is not None and np.all(np.abs(1.0 - modal[0]) > 1e-9):
+        return _fit_bd_rest_modal(A, C, us, ys, offsets, modal)
+    K = len(us)
+    lens = np.asarray([u.shape[0] for u in us])
+    Tm = int(lens.max())
+    mask = (np.arange(Tm)[None, :] < lens[:, None]).astype(float)  # (K, T)
+    U = np.zeros((K, Tm, m))
+    Y = np.zeros((K, Tm, p))
+    for k, (u, y) in enumerate(zip(us, ys, strict=True)):
+        U[k, : u.shape[0]], Y[k, : y.shape[0]] = u, y
+
+    def demean(X: Array) -> Array:
+        X = X * mask.reshape(mask.shape + (1,) * (X.ndim - 2))
+        if not offsets:
+            return X
+        mu = X.sum(axis=1, keepdims=True) / lens.reshape((K,) + (1,) * (X.ndim - 1))
+        return (X - mu) * mask.reshape(mask.shape + (1,) * (X.ndim - 2))
+
+    Ut, Yt = demean(U), demean(Y)
+    nB, nD = n * m, p * m
+    XtX = np.zeros((nB + nD, nB + nD))
+    Xty = np.zeros(nB + nD)
+    UU = np.einsum("ktj,ktq->jq", Ut, Ut)
+    XtX[nB:, nB:] = np.kron(np.eye(p), UU)
+    Xty[nB:] = np.einsum("kti,ktj->ij", Yt, Ut).reshape(-1)
+    if n:
+        Z = np.zeros((K, Tm, p, n, m))
+        for k, z in enumerate(_ss.input_sensitivity_many(A, C, [U[k] for k in range(K)])):
+            Z[k] = z
+        G = _ss.free_response(A, C, Tm) @ np.linalg.inv(np.eye(n) - A)  # (T, p, n)
+        Z += G[None, :, :, :, None] * U[:, 0][:, None, None, None, :]
+        Zt = demean(Z.reshape(K, Tm, p, nB))
+        Zf = Zt.reshape(-1, nB)
+        XtX[:nB, :nB] = Zf.T @ Zf
+        cross = np.einsum("ktia,ktj->aij", Zt, Ut).reshape(nB, nD)
+        XtX[:nB, nB:] = cross
+        XtX[nB:, :nB] = cross.T
+        Xty[:nB] = Zf.T @ Yt.reshape(-1)
+    sc = np.sqrt(np.clip(np.diag(XtX), np.finfo(float).tiny, None))
+    theta = np.linalg.lstsq(XtX / np.outer(sc, sc), Xty / sc, rcond=None)[0] / sc
+    B = theta[:nB].reshape(n, m)
+    D = theta[nB:].reshape(p, m)
+    x0s = [rest_state(A, B, u[0]) for u in us]
+    if offsets:
+        sims = _ss.simulate_many(A, B, C, D, us, x0s)
+        cs = [(y - yd).mean(axis=0) for y, yd in zip(ys, sims, strict=True)]
+    else:
+        cs = [np.zeros(p) for _ in us]
+    return B, D, x0s, cs
+
+
+def _fit_bd_rest_modal(A, C, us, ys, offsets, modal):
+    """:func:`fit_bd_rest` through the modes of a diagonalizable ``A = V L V^{-1}``: the
+    regressor of ``B[l, j]`` at ``t`` is ``C V (F'[t, :, j] * V^{-1}[:, l])`` with
+    ``F'[t, i, j] = sum_{k<t} lambda_i^(t-1-k) u_j(k) + lambda_i^t u_j(0) / (1 - lambda_i)``
+    (the mode's filter started at rest), so every product is a sum over samples of
+    ``F'`` (n m columns, not p n m) and all sequences stack into one GEMM."""
+    lam, V, Vi = modal
+    n, p, m = A.shape[0], C.shape[0], us[0].shape[1]
+    nB, nD = n * m, p * m
+    Fs = _ss._modal_filters(lam, us)
+    rows_F, rows_U, rows_Y = [], [], []
+    for F, u, y in zip(Fs, us, ys, strict=True):
+        T = u.shape[0]
+        pw = lam[None, :] ** np.arange(T)[:, None]  # (T, n)
+        F = F + (pw / (1.0 - lam))[:, :, None] * u[0][None, None, :]
+        if offsets:
+            F, u, y = F - F.mean(axis=0), u - u.mean(axis=0), y - y.mean(axis=0)
+        rows_F.append(F)
+        rows_U.append(u)
+        rows_Y.append(y)
+    F = np.concatenate(rows_F)  # (N, n, m) complex
+    U = np.concatenate(rows_U)
+    Yc = np.concatenate(rows_Y)
+    CV = C @ V
+    Mh = CV.conj().T @ CV
+    Ff = F.reshape(F.shape[0], nB)
+    Fh = (Ff.conj().T @ Ff).reshape(n, m, n, m) * Mh[:, None, :, None]
+    XtX = np.zeros((nB + nD, nB + nD))
+    Xty = np.zeros(nB + nD)
+    opt = {"optimize": True}
+    XtX[:nB, :nB] = np.einsum("la,ljkq,kb->ajbq", Vi.conj(), Fh, Vi, **opt).real.reshape(nB, nB)
+    FY = np.einsum("tlj,tl->lj", F, Yc @ CV, **opt)
+    Xty[:nB] = np.einsum("la,lj->aj", Vi, FY).real.reshape(nB)
+    FU = (Ff.T @ U).reshape(n, m, -1)  # sum_t F'[t, l, j] u_q(t)
+    cross = np.einsum("il,la,ljq->ajiq", CV, Vi, FU, **opt).real.reshape(nB, nD)
+    XtX[:nB, nB:] = cross
+    XtX[nB:, :nB] = cross.T
+    XtX[nB:, nB:] = np.kron(np.eye(p), U.T @ U)
+    Xty[nB:] = (Yc.T @ U).reshape(-1)
+    sc = np.sqrt(np.clip(np.diag(XtX), np.finfo(float).tiny, None))
+    theta = np.linalg.lstsq(XtX / np.outer(sc, sc), Xty / sc, rcond=None)[0] / sc
+    B = theta[:nB].reshape(n, m)
+    D = theta[nB:].reshape(p, m)
+    x0s = [rest_state(A, B, u[0]) for u in us]
+    if offsets:
+        sims = _ss.simulate_many(A, B, C, D, us, x0s)
+        cs = [(y - yd).mean(axis=0) for y, yd in zip(ys, sims, strict=True)]
+    else:
+        cs = [np.zeros(p) for _ in us]
+    return B, D, x0s, cs
 
 
 def rest_state(A: Array, B: Array, u0: Array) -> Array:

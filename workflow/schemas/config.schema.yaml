@@ -328,8 +328,8 @@ properties:
         description: Longest horizon the cross-validation tries, in seconds (0.8 s is 20 frames at 25 fps).
         default: 0.8
       method:
-        enum: [paper, refined, null]
-        description: Identification method, paper (steps 1-5 of section 4.1) or refined (+ prediction-error refinement); null = the package default (refined).
+        enum: [paper, refined, oe, null]
+        description: Identification method, paper (steps 1-5 of section 4.1), refined (+ prediction-error refinement of the whole model) or oe (+ output-error refinement of the deterministic subsystem, which minimises its simulation error); null = paper or oe, whichever simulates held-out training clips better (the same cross-validation as the look-ahead).
         default: null
       shape_components:
         type: [integer, "null"]
