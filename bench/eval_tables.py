@@ -121,18 +121,25 @@ def main() -> None:
     if chosen.is_file():
         c = json.loads(chosen.read_text())
 
+        columns = [c[k]["column"] for k in ("deterministic", "stochastic")]
+
         def point(r):
+            scores = ", ".join(
+                f"{col[len('val_') :]} validation {_f(r.get(col))}, test "
+                f"{_f(r.get(col.replace('val_', 'test_')))}"
+                for col in columns
+            )
             return (
                 f"{r['features']}, u_dim {r['u_dim']}, n_det {r.get('n_det_fitted', r['n_det'])}"
-                f", n_stoch {r.get('n_stoch_fitted', r['n_stoch'])}: validation "
-                f"{_f(r[c['column']])}, test {_f(r.get(c['column'].replace('val_', 'test_')))}"
+                f", n_stoch {r.get('n_stoch_fitted', r['n_stoch'])}: {scores}"
             )
 
         if c["chosen"] is None:
             errors = "; ".join(f"{n}x {e}" for e, n in c.get("errors", {}).items())
             print(f"\nSweep: no point could be fitted ({errors}).")
         else:
-            print(f"\nSweep, chosen on validation by {c['criterion']}: {point(c['chosen'])}.")
+            by = f"{c['deterministic']['criterion']}, then {c['stochastic']['criterion']}"
+            print(f"\nSweep, chosen on validation by {by}: {point(c['chosen'])}.")
         if c.get("failed_points"):
             print(f"- {c['failed_points']} point(s) could not be fitted")
         for f, r in c["best_per_features"].items():

@@ -32,6 +32,7 @@ model:
   n_stoch: null
   horizon: null
   seed: 0
+  from_sweep: false  # true: fit with the sweep's choice (sweep/chosen.json) instead
 
 synthesis:
   samples: 5
@@ -46,11 +47,15 @@ evaluate:
 
 sweep:
   # speech features and input dimension at the automatic (cross-validated) orders, chosen on
-  # every 5th training clip (40 validation clips), never on the 40 test clips
+  # every 5th training clip (40 validation clips), never on the 40 test clips: features, u_dim
+  # and n_det on the deterministic mode's RMSE (px, mean over the n_stoch tried), then n_stoch
+  # on the full model's energy score among the points of those. results/grid_s1/sweep/
+  # chosen.json records both; model.from_sweep (false here) would fit the model with them.
   n_det: [null]
   n_stoch: [null]
   u_dim: [4, 16]
   features: [periodogram, logmel, mfcc]
   samples: 5
-  criterion: full_energy_score
+  criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
+  criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det
   validation_fraction: 0.2

@@ -28,6 +28,7 @@ model:
   n_stoch: null
   horizon: null
   seed: 0
+  from_sweep: false
 
 synthesis:
   samples: 5
@@ -46,7 +47,8 @@ sweep:
   u_dim: [4, 16]
   features: [periodogram, logmel, mfcc]
   samples: 5
-  criterion: full_energy_score
+  criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
+  criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det
   validation_fraction: 0.2
 
 datasets:

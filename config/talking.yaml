@@ -36,6 +36,7 @@ model:
   n_stoch: null
   horizon: null
   seed: 0
+  from_sweep: false  # true: fit with the sweep's choice (sweep/chosen.json) instead
 
 synthesis:
   samples: 5
@@ -50,12 +51,16 @@ evaluate:
   filmstrip_frames: 6
 
 sweep:
-  # chosen on the last 20 % of the training half (validation), never on the test half;
-  # null = the automatic (cross-validated) order
+  # chosen on the last 20 % of the training half (validation), never on the test half:
+  # features, u_dim and n_det on the deterministic mode's RMSE (px, mean over the n_stoch
+  # tried), then n_stoch on the full model's energy score among the points of those
+  # (sweep/chosen.json records both; model.from_sweep, false here, would fit the model with
+  # them); null = the automatic (cross-validated) order
   n_det: [null, 2, 8]
   n_stoch: [null, 4]
   u_dim: [4, 16]
   features: [periodogram, logmel, mfcc]
   samples: 5
-  criterion: full_energy_score
+  criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
+  criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det
   validation_fraction: 0.2

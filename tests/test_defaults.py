@@ -15,6 +15,7 @@ from facedyn.cli import build_parser
 from facedyn.config import load_schema, schema_path
 from facedyn.protocol import EvaluateParams
 from facedyn.split import SplitParams
+from facedyn.sweep import SweepParams
 from facedyn.synthesis import FitParams, SynthesisParams
 from facedyn.tracking import TrackingParams
 
@@ -26,6 +27,7 @@ SECTIONS = {
     "synthesis": SynthesisParams,
     "split": SplitParams,
     "evaluate": EvaluateParams,
+    "sweep": SweepParams,
 }
 #: The subcommands that take each section's options (every key is an option there).
 COMMANDS = {

@@ -743,9 +743,9 @@ def test_sweep_summary_chooses_on_validation_and_reports_features(tmp_path):
                     "n_stoch": None,
                     "u_dim": u,
                     "features": feat,
-                    "val_full_energy_score": val,
-                    "test_full_energy_score": test,
-                    "val_deterministic_rmse_px": 1.0,
+                    "val_deterministic_rmse_px": val,
+                    "test_deterministic_rmse_px": test,
+                    "val_full_energy_score": 1.0,
                 }
             )
         )
@@ -755,10 +755,22 @@ def test_sweep_summary_chooses_on_validation_and_reports_features(tmp_path):
     chosen = tmp_path / "chosen.json"
     sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
     doc = json.loads(chosen.read_text())
-    # the lowest validation score wins, not the lowest test score
-    assert (doc["chosen"]["features"], doc["chosen"]["u_dim"]) == ("mfcc", 4)
-    assert doc["best_per_features"]["periodogram"]["val_full_energy_score"] == 3.0
+    # the lowest validation score wins, not the lowest test score; automatic orders stay so
+    assert doc["settings"] == {"features": "mfcc", "u_dim": 4, "n_det": None, "n_stoch": None}
+    assert doc["deterministic"]["criterion"] == "deterministic_rmse_px"
+    assert doc["stochastic"]["criterion"] == "full_energy_score"
+    assert doc["best_per_features"]["periodogram"]["val_deterministic_rmse_px"] == 3.0
+    assert doc["grid"] == {
+        "features": ["mfcc", "periodogram"],
+        "u_dim": [4, 16],
+        "n_det": [None],
+        "n_stoch": [None],
+    }
+    assert doc["automatic_orders"] == {"n_det": 3, "n_stoch": 15}
     assert (tmp_path / "h.png").stat().st_size > 0
+    # from the sweep (model.from_sweep): no main model to report, the choice is marked
+    sweep_summary(points, None, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    assert json.loads(chosen.read_text())["automatic_orders"] is None
 
 
 def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
@@ -780,7 +792,7 @@ def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
     chosen = tmp_path / "chosen.json"
     sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
     doc = json.loads(chosen.read_text())
-    assert doc["chosen"] is None
+    assert doc["chosen"] is None and doc["settings"] is None
     assert doc["failed_points"] == 2 and doc["errors"] == {err: 2}
     assert (tmp_path / "h.png").stat().st_size > 0
 

@@ -241,6 +241,12 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--tracks-dir", type=Path, help="also save each clip's tracks here")
     p.add_argument("--summary", type=Path, help="also write the model summary (model.json)")
+    p.add_argument(
+        "--sweep-chosen",
+        type=Path,
+        help="fit with the settings a sweep chose (its results/{dataset}/sweep/chosen.json: "
+        "features, u_dim, n_det, n_stoch), as the workflow does with model.from_sweep",
+    )
     _add_config(p)
     _section_options(p, "tracking", TrackingParams)
     _section_options(p, "audio", AudioParams)
@@ -263,6 +269,8 @@ def _run_fit(args: argparse.Namespace) -> None:
         split=split,
         tracks_dir=args.tracks_dir,
         summary=args.summary,
+        chosen=args.sweep_chosen,
+        sweep=_config(args).get("sweep") if args.sweep_chosen else None,
     )
     s = model_summary(model)
     print(

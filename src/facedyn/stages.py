@@ -246,10 +246,67 @@ def training_clips(tracks: list, sounds: list[PathLike], videos: list, split=Non
     return clips
 
 
-def _fit_and_save(clips: list, out: PathLike, audio, fit, summary: PathLike | None):
+def _sweep_choice(chosen: PathLike | None, audio, fit, sweep) -> tuple[dict, dict, dict | None]:
+    """The audio and model sections with the sweep's choice (``chosen``) laid over them.
+
+    Returns (audio, model, what to record in the model's metadata, or None without a
+    choice). ``model.from_sweep`` true without a ``chosen.json`` is an error.
+    """
+    from facedyn.errors import ConfigError
+    from facedyn.sweep import apply_settings, settings_from_choice
+
+    audio, fit = dict(audio or {}), dict(fit or {})
+    if chosen is None:
+        if fit.get("from_sweep"):
+            raise ConfigError(
+                "model.from_sweep is true but no sweep choice was given: the workflow's fit "
+                "rule passes results/{dataset}/sweep/chosen.json; on the command line give "
+                "--sweep-chosen PATH, or set model.from_sweep: false (--no-from-sweep)."
+            )
+        return audio, fit, None
+    try:
+        doc = json.loads(Path(chosen).read_text())
+    except FileNotFoundError:
+        raise ConfigError(
+            f"{chosen}: no such sweep choice; run the sweep first (its sweep_summary rule "
+            "writes results/{dataset}/sweep/chosen.json) or set model.from_sweep: false."
+        ) from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"{chosen}: not JSON ({exc}); run the sweep again (snakemake --forcerun "
+            "sweep_summary) or set model.from_sweep: false."
+        ) from None
+    features = audio.get("features") or as_audio_params().features
+    settings = settings_from_choice(doc, str(chosen), sweep=sweep, audio_features=features)
+    audio, fit = apply_settings(settings, audio, fit)
+    record = {
+        "file": str(chosen),
+        "settings": settings,
+        **{
+            kind: {k: doc[kind].get(k) for k in ("criterion", "column", "score")}
+            for kind in ("deterministic", "stochastic")
+            if isinstance(doc.get(kind), Mapping)
+        },
+    }
+    return audio, fit, record
+
+
+def _fit_and_save(
+    clips: list,
+    out: PathLike,
+    audio,
+    fit,
+    summary: PathLike | None,
+    chosen: PathLike | None = None,
+    sweep: Mapping[str, Any] | None = None,
+):
     from facedyn.synthesis import fit_face_model
 
+    audio, fit, record = _sweep_choice(chosen, audio, fit, sweep)
     model = fit_face_model(clips, as_audio_params(audio), as_fit_params(fit), progress=True)
+    if record is not None:
+        model.metadata["sweep_choice"] = record
+        log.info("fit: settings from the sweep (%s): %s", chosen, record["settings"])
     model.save(out)
     if summary is not None:
         write_json(summary, model_summary(model))
@@ -266,15 +323,29 @@ def fit_dataset(
     audio_params: Mapping[str, Any] | None = None,
     fit_params: Mapping[str, Any] | None = None,
     summary: PathLike | None = None,
+    chosen: PathLike | None = None,
+    sweep: Mapping[str, Any] | None = None,
 ):
     """Fit the face model on the training frames of each clip (by ``split``) and save it.
 
     ``tracks``, ``sounds`` and ``videos`` are parallel lists (one entry per training clip,
     tracked with one shared point set). Writes ``out`` (the model) and, if given, a JSON
     ``summary`` of the identified model (:func:`model_summary`).
+
+    With ``chosen`` (the sweep's ``chosen.json``; the workflow passes it when
+    ``model.from_sweep`` is true) its features and ``u_dim`` replace the audio section's and
+    its ``n_det`` and ``n_stoch`` the model section's (an automatic choice stays automatic),
+    after checking them against ``sweep`` (the config's grid) and the grid the file records;
+    the model's metadata records the choice (``sweep_choice``) and ``fit_params.from_sweep``.
+
+    Raises
+    ------
+    ConfigError
+        ``chosen`` is missing a setting, names one outside the grid or chose nothing; or
+        ``fit_params`` says ``from_sweep`` without a ``chosen``.
     """
     clips = training_clips(tracks, sounds, videos, split)
-    return _fit_and_save(clips, out, audio_params, fit_params, summary)
+    return _fit_and_save(clips, out, audio_params, fit_params, summary, chosen, sweep)
 
 
 def fit_clips(
@@ -287,13 +358,15 @@ def fit_clips(
     split: Mapping[str, Any] | None = None,
     tracks_dir: PathLike | None = None,
     summary: PathLike | None = None,
+    chosen: PathLike | None = None,
+    sweep: Mapping[str, Any] | None = None,
 ):
     """``facedyn fit CLIP [CLIP ...]``: track (one shared point set), features, identification.
 
     Each spec is a video with its sound track or ``VIDEO:SOUND``. The first clip is the
     reference: points are detected on its first frame and carried into the others. With the
     same clips, parameters and split this gives the model the workflow's rules do (they track
-    each clip, then call :func:`fit_dataset`).
+    each clip, then call :func:`fit_dataset`). ``chosen`` and ``sweep`` as there.
     """
     from facedyn.tracking import track
 
@@ -309,7 +382,7 @@ def fit_clips(
         sounds.append(sound)
         videos.append(video)
     clips = training_clips(tracks, sounds, videos, split)
-    return _fit_and_save(clips, out, audio_params, fit_params, summary)
+    return _fit_and_save(clips, out, audio_params, fit_params, summary, chosen, sweep)
 
 
 def model_summary(model) -> dict[str, Any]:
@@ -338,6 +411,8 @@ def model_summary(model) -> dict[str, Any]:
         "method": str(s.method),
         "horizon": int(s.horizon_),
         "order_selection": s.order_selection_,
+        "from_sweep": bool(getattr(model.fit_params, "from_sweep", False)),
+        "sweep_choice": model.metadata.get("sweep_choice"),
         **{k: v for k, v in model.metadata.items() if k in ("n_train_frames", "train_frames")},
     }
 
@@ -1126,7 +1201,7 @@ def sweep_point(
     from facedyn.tracking import load_tracks
 
     ap = dict(audio_params or {}, u_dim=u_dim, features=features)
-    fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False)
+    fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False, from_sweep=False)
     point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim, "features": features}
     clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
     fit_clips_, val = _validation_split(clips, split, validation_fraction)
@@ -1167,34 +1242,33 @@ def sweep_point(
     return result
 
 
-#: What the sweep chooses on (validation part of the training data), and which way.
-SWEEP_CRITERIA = {
-    "full_energy_score": ("val_full_energy_score", "lower"),
-    "deterministic_rmse_px": ("val_deterministic_rmse_px", "lower"),
-    "deterministic_aperture_corr": ("val_deterministic_aperture_corr", "higher"),
-}
-
-
 def sweep_summary(
     points: list[PathLike],
-    model_summary_path: PathLike,
+    model_summary_path: PathLike | None,
     out: PathLike,
     heatmap: PathLike,
     *,
-    criterion: str = "full_energy_score",
+    params: Mapping[str, Any] | None = None,
     chosen: PathLike | None = None,
 ) -> None:
-    """Table of every grid point, the point the validation criterion chooses, and heatmaps.
+    """Table of every grid point, the point the validation criteria choose, and heatmaps.
 
-    The chosen point minimises (or maximises) ``criterion`` on the validation part of the
-    training data (:data:`SWEEP_CRITERIA`); its test scores are reported next to it, never
-    used to choose. Written to ``chosen`` (JSON) with the best point of every speech feature
-    set, so the features compare at their own best orders.
+    The deterministic settings (speech features, ``u_dim``, ``n_det``) are chosen on
+    ``params["criterion_deterministic"]``, then ``n_stoch`` among their points on
+    ``params["criterion_stochastic"]`` (:func:`facedyn.sweep.choose`), both on the validation
+    part of the training data; the test scores are reported next to them, never used to
+    choose. Written to ``chosen`` (JSON: ``settings``, what ``model.from_sweep`` fits with,
+    each criterion with the scores that decided it, the grid, and the best point of every
+    speech feature set, so the features compare at their own best settings).
+    ``model_summary_path`` is the main model's ``model.json`` when it does not come from the
+    sweep (its automatic orders are reported and marked), else None.
     """
     import pandas as pd
 
     from facedyn import plots
+    from facedyn.sweep import CRITERIA, SweepParams, choose
 
+    sp = SweepParams.from_config(params)
     rows = [json.loads(Path(p).read_text()) for p in points]
     table = pd.DataFrame(rows)
     if "features" not in table:
@@ -1202,9 +1276,10 @@ def sweep_summary(
     table = table.sort_values(["features", "u_dim", "n_det", "n_stoch"], na_position="first")
     with atomic_path(out) as tmp:
         table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
-    key, sense = SWEEP_CRITERIA[criterion]
-    auto = json.loads(Path(model_summary_path).read_text())
-    valid = table.dropna(subset=[key]) if key in table else table.iloc[0:0]
+    det_key = CRITERIA[sp.criterion_deterministic][0]
+    key = CRITERIA[sp.criterion_stochastic][0]
+    auto = json.loads(Path(model_summary_path).read_text()) if model_summary_path else None
+    valid = table.dropna(subset=[det_key]) if det_key in table else table.iloc[0:0]
     failed = table["error"].dropna() if "error" in table else pd.Series(dtype=object)
     if not failed.empty:
         # a point that cannot be fitted (e.g. too few validation-training frames for its
@@ -1215,24 +1290,27 @@ def sweep_summary(
             len(table),
             "; ".join(f"{n}x: {e}" for e, n in failed.value_counts().items()),
         )
-
-    def best(t):
-        if t.empty:
-            return None
-        r = t.loc[t[key].idxmin() if sense == "lower" else t[key].idxmax()]
-        return {
-            k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-            for k, v in r.to_dict().items()
-        }
-
+    choice = choose(table, sp)
     if chosen is not None:
+
+        def values(col):
+            return sorted(
+                {
+                    None if pd.isna(v) else (int(v) if col != "features" else str(v))
+                    for v in table[col]
+                },
+                key=lambda v: (v is not None, v),
+            )
+
         doc = {
-            "criterion": criterion,
-            "column": key,
-            "sense": sense,
-            "chosen": best(valid),
-            "best_per_features": {f: best(g) for f, g in valid.groupby("features")},
-            "automatic_orders": {"n_det": auto.get("n_det"), "n_stoch": auto.get("n_stoch")},
+            **choice,
+            "grid": {c: values(c) for c in ("features", "u_dim", "n_det", "n_stoch")},
+            "best_per_features": {
+                f: choose(g, sp)["chosen"] for f, g in table.groupby("features", sort=True)
+            },
+            "automatic_orders": None
+            if auto is None
+            else {"n_det": auto.get("n_det"), "n_stoch": auto.get("n_stoch")},
             "failed_points": int(failed.size),
             "errors": {str(e): int(n) for e, n in failed.value_counts().items()},
         }
@@ -1258,12 +1336,16 @@ def sweep_summary(
         return
     labels = [f"{f}, u={u}" for f, u in zip(shown["features"], shown["u_dim"], strict=True)]
     facets = shown.assign(facet=labels)
-    auto_pt = (int(auto["n_det"]), int(auto["n_stoch"]))
-    marks = {
-        fv: auto_pt
-        for fv, g in facets.groupby("facet")
-        if ((g["n_det"] == auto_pt[0]) & (g["n_stoch"] == auto_pt[1])).any()
-    }
+    # the main model's orders: its automatic ones, or (from the sweep) the sweep's choice
+    main = auto if auto is not None else (choice["settings"] or {})
+    marks = {}
+    if main.get("n_det") is not None and main.get("n_stoch") is not None:
+        pt = (int(main["n_det"]), int(main["n_stoch"]))
+        marks = {
+            fv: pt
+            for fv, g in facets.groupby("facet")
+            if ((g["n_det"] == pt[0]) & (g["n_stoch"] == pt[1])).any()
+        }
     plots.plot_sweep_heatmap(
         facets, heatmap, x="n_det", y="n_stoch", value=value, chosen=marks or None, facet="facet"
     )

@@ -157,6 +157,12 @@ class FitParams:
     order_rule : {"min", "one_se"}, default "min"
         The cross-validated order: the held-out minimum, or the smallest within one standard
         error of it (the earlier rule, which kept ``n_det = 1`` on GRID s1).
+    from_sweep : bool, default False
+        The speech features, ``u_dim``, ``n_det`` and ``n_stoch`` come from the sweep's
+        choice (``results/{dataset}/sweep/chosen.json``, see :mod:`facedyn.sweep`): the
+        workflow's fit rule and ``facedyn fit --sweep-chosen`` lay them over the config
+        (:func:`facedyn.stages.fit_dataset`) and record which in the model's metadata
+        (``sweep_choice``). :func:`fit_face_model` fits with the settings it is given.
     """
 
     n_det: int | None = None
@@ -177,6 +183,7 @@ class FitParams:
     innovation_outlier_threshold: float | None = OUTLIER_THRESHOLD
     det_initial: str = "rest"
     order_rule: str = "min"
+    from_sweep: bool = False
 
 
 @dataclass(frozen=True)

@@ -124,8 +124,15 @@ def test_sweep_points_are_separate_jobs_with_their_orders(workflow_run):
     assert summary["val_deterministic_rmse_px"].notna().all()
     assert summary["test_full_energy_score"].notna().all()
     chosen = json.loads((work / "results/tiny/sweep/chosen.json").read_text())
-    assert chosen["criterion"] == "full_energy_score"
-    assert chosen["chosen"]["n_det"] in (1, 2)
+    assert chosen["deterministic"]["criterion"] == "deterministic_rmse_px"
+    assert chosen["stochastic"]["criterion"] == "full_energy_score"
+    assert chosen["settings"]["n_det"] in (1, 2) and chosen["settings"]["n_stoch"] == 1
+    # n_det by the validation deterministic RMSE (one point per n_det here)
+    best = summary.loc[summary["val_deterministic_rmse_px"].idxmin()]
+    assert chosen["settings"]["n_det"] == best["n_det"]
+    # the main model is fitted with the config's settings (model.from_sweep is false)
+    model = json.loads((work / "results/tiny/model.json").read_text())
+    assert model["from_sweep"] is False and model["sweep_choice"] is None
 
 
 def test_rerun_has_nothing_to_do(workflow_run):

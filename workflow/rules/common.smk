@@ -122,6 +122,12 @@ def load_dataset(cfg, where):
                 "shared point set) must have role train; move a training clip to the top."
             )
     sweep = cfg["sweep"]
+    if cfg["model"]["from_sweep"] and not all(sweep[k] for k in ("n_det", "n_stoch", "u_dim")):
+        raise WorkflowError(
+            f"{where}: model.from_sweep is true but the sweep grid is empty (sweep.n_det, "
+            "sweep.n_stoch and sweep.u_dim each need at least one value); give a grid or set "
+            "model.from_sweep: false."
+        )
     points = [
         (nd, ns, u) for nd in sweep["n_det"] for ns in sweep["n_stoch"] for u in sweep["u_dim"]
     ]
@@ -204,6 +210,46 @@ def setting(section, key=None):
     if key is None:
         return lambda wildcards: DATASETS[wildcards.dataset].config[section]
     return lambda wildcards: DATASETS[wildcards.dataset].config[section][key]
+
+
+def setting_without(section, *keys):
+    """A params function: the job's dataset's ``section`` less ``keys`` (keys a rule's job
+    does not read, so that changing them does not rerun it)."""
+    return lambda wildcards: {
+        k: v for k, v in DATASETS[wildcards.dataset].config[section].items() if k not in keys
+    }
+
+
+def from_sweep(wildcards):
+    """True when the dataset's final model takes its settings from the sweep's choice."""
+    return bool(ds(wildcards).config["model"]["from_sweep"])
+
+
+def sweep_choice(wildcards):
+    """The fit's input from the sweep: its chosen.json with ``model.from_sweep``, else none."""
+    if not from_sweep(wildcards):
+        return {}
+    return {"chosen": f"results/{wildcards.dataset}/sweep/chosen.json"}
+
+
+def sweep_grid_for_fit(wildcards):
+    """The sweep grid the fit checks chosen.json against (None without ``from_sweep``, so
+    that a changed grid does not refit a model that does not use it)."""
+    return ds(wildcards).config["sweep"] if from_sweep(wildcards) else None
+
+
+def sweep_criteria(wildcards):
+    """What the sweep's summary chooses the deterministic and the stochastic settings on."""
+    sweep = ds(wildcards).config["sweep"]
+    return {k: sweep[k] for k in ("criterion_deterministic", "criterion_stochastic")}
+
+
+def main_model_summary(wildcards):
+    """The main model's model.json for the sweep's summary, whose automatic orders it reports;
+    none with ``model.from_sweep`` (that model is fitted from the summary's choice)."""
+    if from_sweep(wildcards):
+        return {}
+    return {"model": f"results/{wildcards.dataset}/model.json"}
 
 
 def clip_tracks(dataset, clip):

@@ -1,13 +1,15 @@
 rule fit:
     input:
         unpack(train_inputs),
+        unpack(sweep_choice),
     output:
         model="results/{dataset}/model.npz",
         summary="results/{dataset}/model.json",
     params:
         audio=setting("audio"),
-        model=setting("model"),
+        model=setting_without("model", "from_sweep"),
         split=setting("split"),
+        sweep=sweep_grid_for_fit,
     resources:
         mem_mb=lambda wildcards, attempt: 4000 * attempt,
         runtime=60,

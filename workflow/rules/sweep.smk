@@ -1,6 +1,8 @@
 # The sweep: every (speech features, n_det, n_stoch, u_dim) is its own job, fitted on the
 # training data less a validation part and scored there (what it chooses on) and on the test
-# clips (reported only).
+# clips (reported only). sweep_summary chooses features, u_dim and n_det on the validation
+# deterministic RMSE, then n_stoch on the full model's validation energy score
+# (facedyn.sweep); with model.from_sweep the fit rule reads its chosen.json.
 
 
 rule sweep_point:
@@ -15,7 +17,7 @@ rule sweep_point:
         ns=r"\d+|auto",
     params:
         audio=setting("audio"),
-        model=setting("model"),
+        model=setting_without("model", "from_sweep"),
         split=setting("split"),
         samples=setting("sweep", "samples"),
         seed=setting("synthesis", "seed"),
@@ -36,8 +38,8 @@ rule sweep_point:
 
 rule sweep_summary:
     input:
+        unpack(main_model_summary),
         points=sweep_points,
-        model=rules.fit.output.summary,
     output:
         tsv=report(
             "results/{dataset}/sweep/summary.tsv",
@@ -61,7 +63,7 @@ rule sweep_summary:
             labels={"table": "the chosen point"},
         ),
     params:
-        criterion=setting("sweep", "criterion"),
+        criteria=sweep_criteria,
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

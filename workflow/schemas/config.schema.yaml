@@ -400,6 +400,10 @@ properties:
         enum: [min, one_se]
         description: The cross-validated order is the held-out minimum (min) or the smallest within one standard error of it (one_se).
         default: min
+      from_sweep:
+        type: boolean
+        description: "Fit the final model with the sweep's choice (results/{dataset}/sweep/chosen.json): its speech features and u_dim replace the audio section's, its n_det and n_stoch this section's (an automatic choice stays automatic); the model's metadata records it. Needs a sweep grid."
+        default: false
   synthesis:
     type: object
     description: Synthesis of the test part from its speech.
@@ -482,7 +486,7 @@ properties:
         default: auto
   sweep:
     type: object
-    description: Grids of the parameter sweep; each point (n_det, n_stoch, u_dim) is its own job. Empty lists switch the sweep off.
+    description: Grids of the parameter sweep; each point (features, n_det, n_stoch, u_dim) is its own job. Empty lists switch the sweep off. The deterministic settings are chosen on criterion_deterministic, then n_stoch on criterion_stochastic (results/{dataset}/sweep/chosen.json; model.from_sweep fits the final model with them).
     additionalProperties: false
     default: {}
     properties:
@@ -512,9 +516,13 @@ properties:
         items: {enum: [periodogram, logmel, mfcc]}
         description: Speech features to try (each combination with the orders and u_dim is its own job); empty = the audio section's features.
         default: []
-      criterion:
-        enum: [full_energy_score, deterministic_rmse_px, deterministic_aperture_corr]
-        description: What the sweep chooses on, measured on the validation part of the training data (never the test clips).
+      criterion_deterministic:
+        enum: [deterministic_rmse_px, deterministic_aperture_corr]
+        description: What the deterministic settings (speech features, u_dim, n_det) are chosen on, the deterministic mode on the validation part of the training data (never the test clips); deterministic_rmse_px is its rmse_px, the mean over the stochastic orders tried.
+        default: deterministic_rmse_px
+      criterion_stochastic:
+        enum: [full_energy_score]
+        description: What n_stoch is chosen on, the full model on the validation part, among the grid points of the chosen deterministic settings.
         default: full_energy_score
       validation_fraction:
         type: number

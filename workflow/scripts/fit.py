@@ -14,4 +14,6 @@ run_logged(
     audio_params=sm.params.audio,
     fit_params=sm.params.model,
     summary=sm.output.summary,
+    chosen=sm.input.get("chosen"),  # the sweep's chosen.json with model.from_sweep, else None
+    sweep=sm.params.sweep,
 )

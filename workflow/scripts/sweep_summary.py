@@ -7,9 +7,9 @@ run_logged(
     sm.log[0],
     sweep_summary,
     list(sm.input.points),
-    sm.input.model,
+    sm.input.get("model"),  # none with model.from_sweep (that model is fitted from the choice)
     sm.output.tsv,
     sm.output.heatmap,
-    criterion=sm.params.criterion,
+    params=sm.params.criteria,
     chosen=sm.output.chosen,
 )
