@@ -365,8 +365,11 @@ def test_innovation_exclusions_are_counted(tmp_path):
     assert not keep[glitch_frames].any()
     # the glitches (and the predictor's response to them next frame), little else
     assert 3 <= counts["excluded_outliers"] <= 12
-    assert counts["kept"] == int(keep.sum()) == n_train - (
-        counts["excluded_filled"] + counts["excluded_start"] + counts["excluded_outliers"]
+    assert (
+        counts["kept"]
+        == int(keep.sum())
+        == n_train
+        - (counts["excluded_filled"] + counts["excluded_start"] + counts["excluded_outliers"])
     )
     assert np.max(np.abs(model.ica.kurtosis_)) < 10
     path = tmp_path / "model.npz"

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from facedyn.errors import InsufficientDataError
 from facedyn.sysid import DecoupledSubspaceID
 
-__all__ = ["LookaheadChoice", "choose_lookahead", "lead_candidates", "horizon_candidates"]
+__all__ = ["LookaheadChoice", "choose_lookahead", "horizon_candidates", "lead_candidates"]
 
 Array = NDArray[np.float64]
 #: the orders each (lead, horizon) candidate is scored at (a coarse grid: every order at every
@@ -88,7 +88,7 @@ class LookaheadChoice:
 def lead_candidates(fps: float, max_lead_ms: float) -> list[float]:
     """Leads from 0 to ``max_lead_ms`` in whole frames (at most 11 values: a coarser step of
     whole frames at high frame rates), in ms."""
-    k_max = int(math.floor(max_lead_ms * 1e-3 * fps + 1e-9))
+    k_max = math.floor(max_lead_ms * 1e-3 * fps + 1e-9)
     step = max(1, math.ceil(k_max / 10)) if k_max else 1
     return [k * 1000.0 / fps for k in range(0, k_max + 1, step)]
 

@@ -682,7 +682,9 @@ def evaluate_split(
     }
     samples.update(_baseline_samples(model, fitted, test_u, S, seed, skipped))
     for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
-        tra = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(test.audio, ns, n_frames=T)
+        tra = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
+            test.audio, ns, n_frames=T
+        )
         samples[mode] = np.asarray(tra.points, dtype=np.float64)
     samples = {m: samples[m] for m in METHODS if m in samples}
     ev = score_methods(
@@ -1036,7 +1038,9 @@ def evaluate_observed(
     shape, ica = model.shape, model.ica
     for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
         cold[mode] = np.asarray(
-            Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(test.audio, ns, n_frames=T).points
+            Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated)
+            .synthesize(test.audio, ns, n_frames=T)
+            .points
         )
         runs = []
         for i in range(ns):

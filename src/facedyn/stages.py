@@ -598,9 +598,7 @@ def evaluate_clip(
         landmarks=ep.landmarks,
     )
     fitted = load_baselines(baselines) if baselines is not None else None
-    ev = evaluate_split(
-        model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated
-    )
+    ev = evaluate_split(model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated)
     meta = dict(ev.meta)
     meta["test_frames"] = [int(a), int(b)]
     meta["excluded"] = dict(meta["excluded"], frames_without_sound=int(test_tr.n_frames - b))

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from facedyn._atomic import atomic_path
-from facedyn._progress import Progress, get_logger, progress_iter
+from facedyn._progress import Progress, get_logger
 from facedyn._version import __version__
 from facedyn.audio import (
     AudioParams,
@@ -646,7 +646,11 @@ def fit_face_model(
             if audio_params.lead_ms is None
             else [float(audio_params.lead_ms)]
         )
-        hs = [params.horizon] if params.horizon is not None else _horizons(params, fps, ys, audio_params.u_dim)
+        hs = (
+            [params.horizon]
+            if params.horizon is not None
+            else _horizons(params, fps, ys, audio_params.u_dim)
+        )
         choice = choose_lookahead(
             inputs_at,
             ys,
@@ -685,14 +689,17 @@ def fit_face_model(
     method, method_choice = params.method, None
     if method is None:
         method, method_choice = _choose_method(
-            params, fps, us, ys, horizon, n_det if n_det is not None else choice and choice.n_det,
+            params,
+            fps,
+            us,
+            ys,
+            horizon,
+            n_det if n_det is not None else choice and choice.n_det,
             choice,
         )
         _log(progress, f"identification method {method} by leave-clips-out CV {method_choice}")
 
-    system = system_estimator(params, fps, horizon=horizon, n_det=n_det, method=method).fit(
-        us, ys
-    )
+    system = system_estimator(params, fps, horizon=horizon, n_det=n_det, method=method).fit(us, ys)
     _log(
         progress,
         f"decoupled model: n_det = {system.n_det_}, n_stoch = {system.n_stoch_}, horizon "

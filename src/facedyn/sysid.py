@@ -1070,9 +1070,7 @@ class _Selection:
                     # the model cross-validation and synthesis run: every sequence at rest
                     B, D, x0s, cs = fit_bd_rest(A, C, us, ys, offsets=self.offsets)
                 else:
-                    B, D, x0s, cs = _ss.fit_bd_x0(
-                        A, C, us, ys, with_d=True, offsets=self.offsets
-                    )
+                    B, D, x0s, cs = _ss.fit_bd_x0(A, C, us, ys, with_d=True, offsets=self.offsets)
             except (np.linalg.LinAlgError, ValueError):  # an unstable A overflowed
                 return None, np.inf
             res = self.stochastic_component((A, B, C, D), us, ys, x0s, cs)
@@ -1246,9 +1244,7 @@ class _Selection:
         for f in range(self.folds):
             te = self.fold_of == f
             fold_best.append(
-                cands[
-                    int(idx[np.argmin(ss[idx][:, te].sum(axis=1) / dof[idx][:, te].sum(axis=1))])
-                ]
+                cands[int(idx[np.argmin(ss[idx][:, te].sum(axis=1) / dof[idx][:, te].sum(axis=1))])]
             )
         info = {
             "best": cands[int(idx[jbest])],
