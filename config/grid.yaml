@@ -26,8 +26,11 @@ split:
   kind: clips
 
 model:
-  # the package defaults: orders by leave-clips-out cross-validation, automatic horizon (at
-  # most 0.2 s), shape coordinates by the variance rule capped at max_shape_components
+  # the package defaults: look-ahead (audio.lead_ms), horizon (0.2-0.8 s) and n_det chosen
+  # together by leave-clips-out cross-validation, each held-out clip simulated as a test clip
+  # is (at rest for its first input, a typical clip's level); paper or output-error method by
+  # the same cross-validation; n_stoch by the held-out one-step prediction; shape coordinates
+  # by the variance rule capped at max_shape_components
   n_det: null
   n_stoch: null
   horizon: null
@@ -53,8 +56,9 @@ sweep:
   # chosen.json records both; model.from_sweep (false here) would fit the model with them.
   n_det: [null]
   n_stoch: [null]
-  u_dim: [4, 16]
-  features: [periodogram, logmel, mfcc]
+  # (two points: each fit runs the look-ahead search, a few minutes on GRID)
+  u_dim: [4]
+  features: [periodogram, mfcc]
   samples: 5
   criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
   criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det

@@ -44,8 +44,8 @@ evaluate:
 sweep:
   n_det: [null]
   n_stoch: [null]
-  u_dim: [4, 16]
-  features: [periodogram, logmel, mfcc]
+  u_dim: [4]
+  features: [periodogram, mfcc]
   samples: 5
   criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
   criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det

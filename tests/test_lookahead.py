@@ -69,7 +69,9 @@ def test_known_look_ahead_is_recovered():
     model = fit_face_model(
         clips,
         AudioParams(lead_ms=None, u_dim=2),
-        FitParams(textures=False, n_stoch=0, shape_components=2, horizon_seconds=0.4),
+        FitParams(
+            textures=False, n_stoch=0, shape_components=2, horizon_seconds=0.4, order_rule="one_se"
+        ),
     )
     look = model.metadata["lookahead"]
     true_ms, frame_ms = LEAD_FRAMES * 1000 / FPS, 1000 / FPS

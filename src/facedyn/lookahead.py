@@ -152,6 +152,7 @@ def choose_lookahead(
     horizons: Sequence[int],
     *,
     n_det: int | None = None,
+    rule: str = "min",
     progress: Callable[[str], None] | None = None,
 ) -> LookaheadChoice:
     """Choose the look-ahead, the horizon and ``n_det`` by leave-clips-out cross-validation.
@@ -172,6 +173,9 @@ def choose_lookahead(
         Candidate horizons (see :func:`horizon_candidates`); one value fixes it.
     n_det : int, optional
         A fixed deterministic order (then only the lead and horizon are chosen).
+    rule : {"min", "one_se"}, default "min"
+        The lead with the smallest held-out error, or the smallest lead within one paired
+        standard error of it (less latency for a look-ahead that does not measurably help).
     progress : callable, optional
         Called with one line per candidate scored.
 
@@ -186,10 +190,13 @@ def choose_lookahead(
     (if the horizon moved) every lead again at the best horizon. Each candidate is scored at
     its own best order, and the smallest pooled held-out error wins (the folds are whole
     clips; with 40+ held-out clips per fold the optimism of a minimum over a few dozen
-    candidates is small); the lead is then the smallest one within one paired standard
-    error of that best (the one-standard-error rule of Breiman et al. 1984, over clips), since
-    a look-ahead beyond the true one is representable by a delay and adds only latency. A
-    horizon the data cannot support is skipped.
+    candidates is small). With ``rule="one_se"`` the lead is then the smallest one within one
+    paired standard error of that best (Breiman et al. 1984, over clips), since a look-ahead
+    beyond the true one is representable by a delay and adds only latency; the face model
+    uses the minimum (``FitParams.order_rule``): on GRID s1 the unknown level of each held-out
+    clip makes the paired errors noisy, and the rule fell back to 80 ms where the minimum,
+    280-320 ms, matches the look-ahead an FIR on the same speech prefers. A horizon the data
+    cannot support is skipped.
     """
     leads = [float(v) for v in leads_ms]
     hs = sorted({int(h) for h in horizons})
@@ -235,7 +242,8 @@ def choose_lookahead(
     h = min(hs, key=lambda hh: (score(lead, hh), hh))
     if h != h0:
         lead = best_lead(h)
-    lead = _smallest_within_se(leads, h, lead, units, score)
+    if rule == "one_se":
+        lead = _smallest_within_se(leads, h, lead, units, score)
     v = score(lead, h)
     if not math.isfinite(v):
         return LookaheadChoice(

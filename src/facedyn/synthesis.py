@@ -660,6 +660,7 @@ def fit_face_model(
             leads,
             hs,
             n_det=params.n_det,
+            rule=params.order_rule,
             progress=(lambda msg: _log(progress, f"look-ahead: {msg}")) if progress else None,
         )
         if choice.horizon is not None:
