@@ -56,10 +56,11 @@ sweep:
   # tried), then n_stoch on the full model's energy score among the points of those
   # (sweep/chosen.json records both; model.from_sweep, false here, would fit the model with
   # them); null = the automatic (cross-validated) order
-  n_det: [null, 2, 8]
-  n_stoch: [null, 4]
-  u_dim: [4, 16]
-  features: [periodogram, logmel, mfcc]
+  # (two points: each fit runs the look-ahead search)
+  n_det: [null]
+  n_stoch: [null]
+  u_dim: [4]
+  features: [periodogram, mfcc]
   samples: 5
   criterion_deterministic: deterministic_rmse_px  # features, u_dim, n_det
   criterion_stochastic: full_energy_score         # n_stoch, at the chosen features, u_dim, n_det
