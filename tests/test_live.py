@@ -246,6 +246,8 @@ def test_y4m_mp4_and_trajectories_hold_every_frame_in_sync(model_file, tmp_path)
     assert doc["frames"] == n and doc["params"]["seed"] == 2
     assert sum(r["frames"] for r in doc["per_second"]) == n
     assert doc["delay_goal_ms"] == pytest.approx(20 + 1000 / FPS)
+    # the look-ahead is the model's and is part of the reported lag of the face
+    assert doc["lookahead_ms"] == pytest.approx(model.lead_ms)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     del path
 

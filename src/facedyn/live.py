@@ -391,6 +391,9 @@ class LiveSummary:
         compute per frame (features + step + render) and the MP4 encoding per frame.
     delay_goal_ms : float
         Half the analysis window plus one frame period.
+    lookahead_ms : float
+        The model's look-ahead ``L`` (``FaceModel.lead_ms``): frame ``t`` needs the speech up
+        to ``t + L``, so the face lags the voice by ``L`` plus the delay.
     per_second : list of dict
         One row per second of sound (frames, mean/max latency and delay, drops).
     wall_seconds : float
@@ -411,6 +414,7 @@ class LiveSummary:
     delay_goal_ms: float
     wall_seconds: float
     per_second: list[dict[str, float]] = field(default_factory=list)
+    lookahead_ms: float = 0.0
 
     def lines(self) -> list[str]:
         """The summary printed on standard error."""
@@ -433,10 +437,17 @@ class LiveSummary:
             f"  delay (window centre spoken -> written): {fmt(self.delay)}; goal <= "
             f"{self.delay_goal_ms:.1f} ms (half window + one frame)",
             f"  compute per frame (features + step + render): {fmt(self.compute)}",
+            f"  look-ahead of the model: {self.lookahead_ms:.0f} ms (frame t waits for the "
+            f"speech up to t + {self.lookahead_ms:.0f} ms: the face lags the voice by the "
+            f"look-ahead plus the delay, median {self.lookahead_ms + _p50(self.delay):.1f} ms)",
         ]
         if self.encode.get("n"):
             out.append(f"  MP4 encoding per frame: {fmt(self.encode)}")
         return out
+
+
+def _p50(s: dict[str, float]) -> float:
+    return float(s.get("p50_ms", 0.0)) if s.get("n") else 0.0
 
 
 class _Arrivals:
@@ -736,6 +747,7 @@ class _Engine:
             delay_goal_ms=(self.model.audio_params.window_ms / 2 + 1e3 / self.fps),
             wall_seconds=time.perf_counter() - self.t_wall,
             per_second=log.per_second(),
+            lookahead_ms=float(self.model.lead_ms),
         )
 
 

@@ -385,6 +385,17 @@ def fit_clips(
     return _fit_and_save(clips, out, audio_params, fit_params, summary, chosen, sweep)
 
 
+def _bounds(model) -> list[str]:
+    """Every automatic choice of the fit that landed on the largest value it was allowed (a
+    bound, not a count), by name."""
+    out = []
+    look = model.metadata.get("lookahead") or {}
+    out += [f"lookahead.{k}" for k, v in (look.get("at_bound") or {}).items() if v]
+    sel = model.system.order_selection_
+    out += [k for k in ("n_det", "n_stoch") if isinstance(sel.get(k), dict) and sel[k]["at_cap"]]
+    return out
+
+
 def model_summary(model) -> dict[str, Any]:
     """JSON-able description of a fitted face model (for people and the report)."""
     s, ica = model.system, model.ica
@@ -413,7 +424,18 @@ def model_summary(model) -> dict[str, Any]:
         "order_selection": s.order_selection_,
         "from_sweep": bool(getattr(model.fit_params, "from_sweep", False)),
         "sweep_choice": model.metadata.get("sweep_choice"),
-        **{k: v for k, v in model.metadata.items() if k in ("n_train_frames", "train_frames")},
+        # the look-ahead / horizon / n_det search (its table, and whether a choice is a bound),
+        # the paper-or-oe choice, the innovations left out of the ICA, the fitting time
+        "lookahead": model.metadata.get("lookahead"),
+        "method_choice": model.metadata.get("method_choice"),
+        "innovations": model.metadata.get("innovations"),
+        "refinement": getattr(s, "refinement_", None),
+        "at_bound": _bounds(model),
+        **{
+            k: v
+            for k, v in model.metadata.items()
+            if k in ("n_train_frames", "train_frames", "fit_seconds")
+        },
     }
 
 
