@@ -158,11 +158,15 @@ def clip_lists(cfg: dict) -> tuple[pd.DataFrame, list[str], list[str]]:
 
 
 # ---------------------------------------------------------------------------- variants
-def variant_settings(audio: dict, model: dict, upto: int, chosen2) -> list[tuple]:
-    """(name, audio, model, calibrated) of variants 0..upto, cumulative."""
+def variant_settings(audio: dict, model: dict, upto: int, chosen2, search=None) -> list[tuple]:
+    """(name, audio, model, calibrated) of variants 0..upto, cumulative. ``search``: the lead
+    and horizon the workflow's own fit chose by the same cross-validation (variant 2 then
+    takes them instead of running the identical search again)."""
     out, a, m = [], dict(audio), dict(model, textures=False)
     for k, (name, da, dm, calibrated) in enumerate(VARIANTS[: upto + 1]):
         a, m = {**a, **da}, {**m, **dm}
+        if k == 2 and search is not None:
+            a, m = {**a, "lead_ms": search[0]}, {**m, "horizon": search[1]}
         if k == 3:
             lead, horizon = chosen2()
             a, m = {**a, "lead_ms": lead}, {**m, "horizon": horizon}
@@ -178,6 +182,18 @@ def main() -> None:
     p.add_argument("--out", type=Path)
     p.add_argument("--variants", default=",".join(str(k) for k in range(len(VARIANTS))))
     p.add_argument("--cache", type=Path)
+    p.add_argument(
+        "--lookahead-from-workflow",
+        action="store_true",
+        help="variant 2 takes the lead and horizon the workflow's fit chose (the same search "
+        "on the same training data) instead of running it again",
+    )
+    p.add_argument(
+        "--fit-only",
+        action="store_true",
+        help="fit and score the variants (into --cache) without the table, which needs the "
+        "workflow's per-clip units tables",
+    )
     args = p.parse_args()
     configure_logging(0)
     wanted = sorted({int(v) for v in args.variants.split(",")})
@@ -205,7 +221,8 @@ def main() -> None:
     seed = int(cfg["synthesis"]["seed"])
     train_tracks = [tracks(c) for c in train]
     needed = [*{tracks(c) for c in train + test}, root / "model.npz"]
-    needed += [root / "test" / c / "units.tsv" for c in test]
+    if not args.fit_only:
+        needed += [root / "test" / c / "units.tsv" for c in test]
     missing = [str(f) for f in needed if not f.is_file()]
     if missing:
         raise SystemExit(
@@ -214,6 +231,16 @@ def main() -> None:
             "--results."
         )
     workflow_model = load_face_model(root / "model.npz")
+    search = None
+    if args.lookahead_from_workflow:
+        look = workflow_model.metadata.get("lookahead") or {}
+        if look.get("horizon") is None:
+            raise SystemExit(
+                f"{root / 'model.npz'} has no look-ahead search to take (lead or horizon was "
+                "fixed in its config): run without --lookahead-from-workflow"
+            )
+        search = (float(look["lead_ms"]), int(look["horizon"]))
+        log.info("ablation: variant 2 takes the workflow's lead %.0f ms, horizon %d", *search)
     sounds = [sound(c) for c in train]
     fit_clips = training_clips(train_tracks, sounds, [None] * len(train), cfg["split"])
     test_tracks = {c: load_tracks(tracks(c)) for c in test}
@@ -225,7 +252,7 @@ def main() -> None:
         """Variant ``k``'s cache folder, emptied when its settings changed."""
         if args.cache is None:
             return None
-        _, a, m, calibrated = variant_settings(audio, model_section, k, chosen2)[k]
+        _, a, m, calibrated = variant_settings(audio, model_section, k, chosen2, search)[k]
         settings = {
             "dataset": name,
             "audio": a,
@@ -258,7 +285,7 @@ def main() -> None:
         if k == 5:
             models[5] = fit(4)
             return models[5]
-        vname, a, m, _ = variant_settings(audio, model_section, k, chosen2)[k]
+        vname, a, m, _ = variant_settings(audio, model_section, k, chosen2, search)[k]
         d = cached(k)
         if d is not None and (d / "model.npz").is_file():
             models[k] = load_face_model(d / "model.npz")
@@ -288,7 +315,7 @@ def main() -> None:
         return float(m2.lead_ms), int(m2.system.horizon_)
 
     def evaluate(k: int) -> pd.DataFrame:
-        *_, calibrated = variant_settings(audio, model_section, k, chosen2)[k]
+        *_, calibrated = variant_settings(audio, model_section, k, chosen2, search)[k]
         d = cached(k)
         if d is not None and (d / "units.tsv").is_file():
             return pd.read_csv(d / "units.tsv", sep="\t")
@@ -329,6 +356,8 @@ def main() -> None:
 
     for k in wanted:
         units[k] = evaluate(k)
+    if args.fit_only:
+        return
     # the workflow's own units of the baselines (scored with the final model's training set)
     wf = []
     for c in test:

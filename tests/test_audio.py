@@ -366,7 +366,7 @@ def test_feature_options_are_checked():
 
 def test_a_basis_of_other_features_is_refused_by_project(rng):
     x = rng.standard_normal(16000 * 2) * 0.1
-    p = AudioParams(features="mfcc")
+    p = AudioParams(features="mfcc", lead_ms=0.0)
     basis = AudioPCA(4).fit(A.frame_features(x, 16000, FPS, 40, p))
     u = project((x, 16000), basis, FPS, 40, p)
     assert u.shape == (40, 4)

@@ -480,7 +480,7 @@ def frame_features(
     params : AudioParams
         ``features`` and its parameters, ``window_ms``; ``lead_ms`` unless given here.
     lead_ms : float, optional
-        Lead to use (default ``params.lead_ms``).
+        Lead to use (default ``params.lead_ms``; 0 when that is None, i.e. not chosen yet).
 
     Returns
     -------
@@ -509,10 +509,8 @@ def frame_features(
     al., The HTK Book (mel scale, delta regression).
     """
     lead = params.lead_ms if lead_ms is None else lead_ms
-    if lead is None:
-        raise AudioFeatureError(
-            "frame_features needs a lead: pass lead_ms= (params.lead_ms is None)."
-        )
+    if lead is None:  # not chosen yet (the fit chooses it): the frames' own time
+        lead = 0.0
     if params.features == "periodogram":
         return frame_periodograms(
             samples,
