@@ -189,6 +189,17 @@ def main() -> None:
         "on the same training data) instead of running it again",
     )
     p.add_argument(
+        "--test-every",
+        type=int,
+        default=1,
+        help="score every K-th test clip only (a declared subset, for time; the table says so)",
+    )
+    p.add_argument(
+        "--landmarks-off",
+        action="store_true",
+        help="skip the landmark detector's truth (no column of the table uses it)",
+    )
+    p.add_argument(
         "--fit-only",
         action="store_true",
         help="fit and score the variants (into --cache) without the table, which needs the "
@@ -203,6 +214,7 @@ def main() -> None:
     name = cfg["dataset"]
     root = args.results / name
     clips, train, test = clip_lists(cfg)
+    test = test[:: max(1, int(args.test_every))]
 
     def tracks(c):
         return root / "clips" / c / "tracks.npz"
@@ -218,6 +230,8 @@ def main() -> None:
     if record is not None:
         log.info("ablation: settings from the sweep (%s): %s", chosen, record["settings"])
     ep = _as_evaluate_params(cfg["evaluate"])
+    if args.landmarks_off:
+        ep = dataclasses.replace(ep, landmarks="off")
     seed = int(cfg["synthesis"]["seed"])
     train_tracks = [tracks(c) for c in train]
     needed = [*{tracks(c) for c in train + test}, root / "model.npz"]
@@ -261,6 +275,8 @@ def main() -> None:
             "split": cfg["split"],
             "evaluate": cfg["evaluate"],
             "seed": seed,
+            "test_clips": list(test),
+            "landmarks": ep.landmarks,
         }
         d = args.cache / f"v{k}"
         d.mkdir(parents=True, exist_ok=True)
@@ -311,6 +327,8 @@ def main() -> None:
         return models[k]
 
     def chosen2():
+        if search is not None:
+            return search
         m2 = fit(2)
         return float(m2.lead_ms), int(m2.system.horizon_)
 
@@ -379,7 +397,9 @@ def main() -> None:
 
     unit = f"blocks of {ep.block_seconds} s" if cfg["split"]["kind"] == "half" else "test clips"
     lines = [
-        f"**{name}**: {len(test)} test clip(s), {len(keys)} bootstrap unit(s) ({unit}), "
+        f"**{name}**: {len(test)} test clip(s)"
+        + (f" (every {args.test_every}th of the split's)" if args.test_every > 1 else "")
+        + f", {len(keys)} bootstrap unit(s) ({unit}), "
         f"{boot.counts_.shape[0]} resamples (seed {cfg['evaluate']['bootstrap_seed']}); "
         f"{ep.samples} samples per sampled mode.",
         "",

@@ -236,8 +236,9 @@ def test_clip_with_5_frames(demo, tmp_path, capsys):
     argv = ["fit", five, "--out", out, "--no-textures", "--lead-ms", "0"]
     cli_fails(argv, errors.InsufficientDataError, "5 samples", "needs at least T =", out=out)
     exits_data_error(argv, capsys, "give more data")
-    argv = ["fit", five, "--out", out, "--no-textures", "--lead-ms", "auto"]  # automatic lead
-    cli_fails(argv, errors.AudioFeatureError, "5 frames", "lead_ms", out=out)
+    # an automatic look-ahead: too few frames to cross-validate any, so the same error
+    argv = ["fit", five, "--out", out, "--no-textures", "--lead-ms", "auto"]
+    cli_fails(argv, errors.InsufficientDataError, "5 samples", "needs at least T =", out=out)
 
 
 def test_clip_without_a_face(demo, tmp_path, capsys):

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from facedyn.errors import InsufficientDataError
+from facedyn.errors import InsufficientDataError, InvalidSignalError
 from facedyn.sysid import DecoupledSubspaceID
 
 __all__ = ["LookaheadChoice", "choose_lookahead", "horizon_candidates", "lead_candidates"]
@@ -215,8 +215,10 @@ def choose_lookahead(
                 cv = est.deterministic_cv(
                     cache[lead], list(ys), orders=[n_det] if n_det is not None else SEARCH_ORDERS
                 )
-            except InsufficientDataError as exc:
-                reasons.append(f"horizon {h}: {exc}")
+            except (InsufficientDataError, InvalidSignalError) as exc:
+                # too few samples for this horizon, or (a clip shorter than the look-ahead)
+                # an input that is silence throughout: not a candidate
+                reasons.append(f"lead {lead:.0f} ms, horizon {h}: {exc}")
                 rows[key] = {"lead_ms": lead, "horizon": h, "n_det": None, "score": None}
                 return math.inf
             n, v, i = _best(cv, n_det)
