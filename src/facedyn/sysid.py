@@ -1458,6 +1458,14 @@ def fit_bd_rest(A: Array, C: Array, us, ys, offsets: bool = True):
         XtX[:nB, nB:] = cross
         XtX[nB:, :nB] = cross.T
         Xty[:nB] = Zf.T @ Yt.reshape(-1)
+    return _solve_rest(XtX, Xty, A, C, us, ys, offsets)
+
+
+def _solve_rest(XtX, Xty, A, C, us, ys, offsets):
+    """``(B, D, x0s, cs)`` from the normal equations of :func:`fit_bd_rest` (column-scaled):
+    each sequence's state at rest for its first input, its offset the mean residual."""
+    n, p, m = A.shape[0], C.shape[0], us[0].shape[1]
+    nB = n * m
     sc = np.sqrt(np.clip(np.diag(XtX), np.finfo(float).tiny, None))
     theta = np.linalg.lstsq(XtX / np.outer(sc, sc), Xty / sc, rcond=None)[0] / sc
     B = theta[:nB].reshape(n, m)
@@ -1510,17 +1518,7 @@ def _fit_bd_rest_modal(A, C, us, ys, offsets, modal):
     XtX[nB:, :nB] = cross.T
     XtX[nB:, nB:] = np.kron(np.eye(p), U.T @ U)
     Xty[nB:] = (Yc.T @ U).reshape(-1)
-    sc = np.sqrt(np.clip(np.diag(XtX), np.finfo(float).tiny, None))
-    theta = np.linalg.lstsq(XtX / np.outer(sc, sc), Xty / sc, rcond=None)[0] / sc
-    B = theta[:nB].reshape(n, m)
-    D = theta[nB:].reshape(p, m)
-    x0s = [rest_state(A, B, u[0]) for u in us]
-    if offsets:
-        sims = _ss.simulate_many(A, B, C, D, us, x0s)
-        cs = [(y - yd).mean(axis=0) for y, yd in zip(ys, sims, strict=True)]
-    else:
-        cs = [np.zeros(p) for _ in us]
-    return B, D, x0s, cs
+    return _solve_rest(XtX, Xty, A, C, us, ys, offsets)
 
 
 def rest_state(A: Array, B: Array, u0: Array) -> Array:
