@@ -461,3 +461,38 @@ def test_truncated_faststart_mp4(tmp_path, reader):
     half.write_bytes(data[: len(data) // 2])
     with pytest.raises(NotAMediaFileError, match=r"fshalf\.mp4 is (truncated|corrupt)"):
         reader(half)
+
+
+def _rotated_file(path: Path, picture: np.ndarray, degrees: int, n: int = 4) -> None:
+    """An H.264 file that stores ``picture`` as it is and asks the player (display matrix) to
+    turn it ``degrees`` counter-clockwise, as a phone stores a portrait recording."""
+    with av.open(str(path), "w") as out:
+        s = out.add_stream("libx264", rate=FPS)
+        s.height, s.width = picture.shape[:2]
+        s.pix_fmt = "yuv420p"
+        s.set_display_rotation(degrees)
+        for _ in range(n):
+            for p in s.encode(av.VideoFrame.from_ndarray(picture, format="rgb24")):
+                out.mux(p)
+        for p in s.encode():
+            out.mux(p)
+
+
+@pytest.mark.parametrize("degrees", [90, -90, 180, 0])
+def test_display_matrix_turns_frames_upright(tmp_path, degrees):
+    # a landscape picture with a white block in its top-left corner; the display matrix says
+    # how a player shows it: frames and sizes must come out as shown, not as stored
+    pic = np.zeros((64, 96, 3), np.uint8)
+    pic[:24, :32] = 255
+    path = tmp_path / f"rot{degrees}.mp4"
+    _rotated_file(path, pic, degrees)
+    turns = (degrees // 90) % 4
+    shown = np.rot90(pic, turns)
+    info = probe_video(path)
+    assert info.rotation == 90 * turns
+    assert (info.height, info.width) == shown.shape[:2]
+    frames = list(iter_frames(path))
+    assert len(frames) == 4
+    assert frames[0].shape == shown.shape
+    # the block is where a player shows it (compression blurs its edge by a few levels)
+    assert np.mean(np.abs(frames[0].astype(float) - shown)) < 6.0

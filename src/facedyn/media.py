@@ -129,11 +129,15 @@ class VideoInfo:
     n_frames : int
         Exact number of decodable frames.
     width, height : int
-        Frame size in pixels.
+        Frame size in pixels as displayed: a file that stores its picture turned and asks the
+        player to turn it back (a phone's display matrix) gives the turned-back size.
     duration : float
         Duration of the video stream in seconds, ``n_frames / fps``.
     has_audio : bool
         Whether the container holds a sound track.
+    rotation : int
+        Quarter-turn rotation in degrees (0, 90, 180, 270, counter-clockwise) the file's
+        display matrix asks for; frames from :func:`iter_frames` are already turned by it.
     """
 
     path: Path
@@ -143,6 +147,7 @@ class VideoInfo:
     height: int
     duration: float
     has_audio: bool
+    rotation: int = 0
 
 
 # --------------------------------------------------------------------------- helpers
@@ -227,10 +232,39 @@ def _truncated_error(p: Path, declared: int, got: int, cause: Exception | None =
     )
 
 
-def _rgb(frame: av.VideoFrame, width: int, height: int) -> np.ndarray:
+def _quarter_turns(frame: av.VideoFrame) -> int:
+    """Counter-clockwise quarter turns the frame's display matrix asks for (0-3).
+
+    Phones store a portrait recording as a landscape picture with a display matrix that turns
+    it upright; players apply it, so must we, or the face lies on its side. Rotations that are
+    not a multiple of 90 degrees are rounded to the nearest quarter turn."""
+    try:
+        deg = float(frame.rotation or 0.0)
+    except (AttributeError, ValueError):  # pragma: no cover - no side data API
+        return 0
+    return round(deg / 90.0) % 4
+
+
+def _rgb(frame: av.VideoFrame, width: int, height: int, turns: int = 0) -> np.ndarray:
     if frame.width != width or frame.height != height:
-        return frame.to_ndarray(format="rgb24", width=width, height=height)
-    return frame.to_ndarray(format="rgb24")
+        rgb = frame.to_ndarray(format="rgb24", width=width, height=height)
+    else:
+        rgb = frame.to_ndarray(format="rgb24")
+    if turns:
+        rgb = np.ascontiguousarray(np.rot90(rgb, turns))
+    return rgb
+
+
+def _first_turns(c: av.container.InputContainer, s: av.VideoStream) -> int:
+    """Quarter turns of the stream, read from its first decoded frame (then rewound)."""
+    turns = 0
+    try:
+        for frame in c.decode(s):
+            turns = _quarter_turns(frame)
+            break
+    except av.FFmpegError:
+        turns = 0
+    return turns
 
 
 # --------------------------------------------------------------------------- video reading
@@ -282,6 +316,10 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         raise EmptyMediaError(f"{p} has a video stream but it holds zero frames; {_FIX}.")
     if width <= 0 or height <= 0:
         raise NotAMediaFileError(f"{p}: the video stream has no frame size; {_FIX}.")
+    with _open(p) as c:  # a fresh open: the display matrix comes with the first frame
+        turns = _first_turns(c, _video_stream(c, p))
+    if turns % 2:
+        width, height = height, width
     return VideoInfo(
         path=p,
         fps=float(fps),
@@ -290,6 +328,7 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         height=height,
         duration=n_frames / float(fps),
         has_audio=has_audio,
+        rotation=90 * turns,
     )
 
 
@@ -370,12 +409,15 @@ def _iter_frames(p: Path, start: int, stop: int | None) -> Iterator[np.ndarray]:
         cc = _codec(s, p)
         width, height = int(cc.width), int(cc.height)
         i = 0
+        turns = None
         try:
             for frame in c.decode(s):
                 if stop is not None and i >= stop:
                     break
+                if turns is None:  # one orientation per stream, the first frame's
+                    turns = _quarter_turns(frame)
                 if i >= start:
-                    yield _rgb(frame, width, height)
+                    yield _rgb(frame, width, height, turns)
                 i += 1
         except av.FFmpegError as e:
             raise NotAMediaFileError(
