@@ -10,13 +10,34 @@ dlib gives ~0.1 of the inter-ocular distance, and it is sub-pixel. The model fil
 the ``mediapipe`` 0.10.14 wheel on PyPI; later releases ship none. Nothing is downloaded at run
 time.
 
-**Optional.** MediaPipe and its models are Apache-2.0 (compatible with facedyn's MIT), but
-0.10.14 has wheels only for CPython 3.8-3.12, needs ``protobuf<5``, and declares requirements
-facedyn does not need (jax, jaxlib, sounddevice, and opencv-contrib-python, which would clash
-with the headless OpenCV facedyn uses). So it is the extra ``facedyn[landmarks]``, installed
-without those by ``make landmarks-install`` from ``requirements-landmarks.lock``.
-:func:`available` says whether it is installed; the rest of facedyn works without it, and the
-geometry here (:func:`lower_face_polygon`, :func:`face_size`, the lip openings and
+**Optional, two engines.** The same API runs on either of two engines, chosen by
+:func:`engine_name` (``LandmarkParams.engine``, or the environment variable
+``FACEDYN_LANDMARKS_ENGINE`` when that is ``"auto"``); :func:`engine` names the one that runs:
+
+- ``"mediapipe"`` (``"mediapipe-0.10.14-attention-mesh"``, or ``-face-mesh`` with
+  ``refine=False``): MediaPipe's own graph. 0.10.14 has wheels only for CPython 3.8-3.12,
+  needs ``protobuf<5``, and declares requirements facedyn does not need (jax, jaxlib,
+  sounddevice, and opencv-contrib-python, which would clash with the headless OpenCV facedyn
+  uses). So it is the extra ``facedyn[landmarks]``, installed without those by ``make
+  landmarks-install`` from ``requirements-landmarks.lock`` (``make install`` brings it on
+  CPython <= 3.12).
+- ``"litert"`` (``"litert-face-mesh"``, :mod:`facedyn._litert_mesh`): the same BlazeFace and
+  the plain 468-point face mesh ``face_landmark.tflite`` run by Google's ``ai-edge-litert``
+  runtime (Apache-2.0; wheels for CPython 3.10-3.14), with MediaPipe's anchors, box decoding,
+  weighted non-maximum suppression and region tracking written here in numpy. The attention
+  mesh needs a MediaPipe custom op that LiteRT lacks, so this engine gives 468 points without
+  the refined lips and irises. ``make landmarks-litert`` (and ``make install`` on CPython >=
+  3.13) installs the runtime from ``requirements-landmarks-litert.lock`` and extracts the two
+  model files from the mediapipe 0.10.14 wheel (fetched at install time, checked against its
+  SHA-256) into ``<sys.prefix>/share/facedyn/models`` (:func:`facedyn._litert_mesh.models_dir`),
+  where they are found without configuration. Its lip openings and points against the
+  MediaPipe engine are in ``bench/results/landmarks_engines.md``.
+
+``"auto"`` takes mediapipe when it is installed with its models, else litert when the runtime
+and the model files are there. MediaPipe, its model files and ai-edge-litert are all
+Apache-2.0 (compatible with facedyn's MIT). :func:`available` says whether an engine is
+installed; the rest of facedyn works without one, and the geometry here
+(:func:`lower_face_polygon`, :func:`face_size`, the lip openings and
 :func:`piecewise_affine_map`) needs only numpy and scipy and works on any 68-point set.
 
 Points are ``(x, y)`` in pixels, origin at the top-left corner, pixel centres at integer
@@ -49,9 +70,11 @@ Challenge", ICCV Workshops 2013 (the 68-point layout).
 from __future__ import annotations
 
 import functools
+import importlib.metadata
 import importlib.util
+import os
 import warnings
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -61,11 +84,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, QhullError
 
+from facedyn import _litert_mesh
 from facedyn.errors import LandmarkBackendMissingError, LandmarkInputError
 
 __all__ = [
+    "ENGINES",
+    "ENGINE_ENV",
     "GROUPS",
     "INSTALL_HINT",
+    "LITERT_INSTALL_HINT",
     "MESH_TO_68",
     "N_LANDMARKS",
     "FaceSize",
@@ -75,8 +102,11 @@ __all__ = [
     "PiecewiseAffineMap",
     "available",
     "detect_landmarks",
+    "engine",
+    "engine_name",
     "face_size",
     "inner_lip_opening",
+    "install_hint",
     "lower_face_polygon",
     "outer_lip_opening",
     "piecewise_affine_map",
@@ -128,10 +158,20 @@ _MODELS = (
     "modules/face_detection/face_detection_short_range.tflite",
 )
 INSTALL_HINT = (
-    "install the optional landmark detector with `make landmarks-install` (mediapipe 0.10.14, "
-    "the last release whose wheel holds the face-mesh models, CPython <= 3.12, pinned in "
-    "requirements-landmarks.lock and installed without its unneeded requirements)"
+    "install the optional landmark detector with `make landmarks-install` (on CPython <= 3.12 "
+    "mediapipe 0.10.14, the last release whose wheel holds the face-mesh models, pinned in "
+    "requirements-landmarks.lock and installed without its unneeded requirements; on CPython "
+    ">= 3.13 the litert engine, as `make landmarks-litert`)"
 )
+LITERT_INSTALL_HINT = (
+    "install it with `make landmarks-litert` (ai-edge-litert pinned in "
+    "requirements-landmarks-litert.lock, and the two model files extracted from the mediapipe "
+    "0.10.14 wheel into <sys.prefix>/share/facedyn/models)"
+)
+#: Engines :attr:`LandmarkParams.engine` can force ("auto" picks the first installed).
+ENGINES = ("mediapipe", "litert")
+#: Environment variable that forces an engine when ``LandmarkParams.engine`` is "auto".
+ENGINE_ENV = "FACEDYN_LANDMARKS_ENGINE"
 # The one warning MediaPipe 0.10.14 raises on every frame with protobuf 4.25 (its own use of a
 # deprecated protobuf call); silenced around its calls only.
 _MP_WARNING = r"SymbolDatabase\.GetPrototype\(\) is deprecated"
@@ -161,8 +201,9 @@ class Landmarks:
         Whether the face detector ran on this frame (``False``: the face was tracked from the
         previous frame's landmarks, see :class:`LandmarkTracker`).
     mesh : ndarray of shape (n_mesh, 2), float64, or None
-        All face-mesh vertices in pixels (478 with ``refine=True``, 468 without); ``points``
-        is ``mesh[MESH_TO_68]``. Dense anchors for :func:`piecewise_affine_map`.
+        All face-mesh vertices in pixels (478 with the mediapipe engine and ``refine=True``,
+        468 without or with the litert engine); ``points`` is ``mesh[MESH_TO_68]``. Dense
+        anchors for :func:`piecewise_affine_map`.
     """
 
     points: NDArray[np.float64]
@@ -253,12 +294,19 @@ class LandmarkParams:
         is detected again instead of tracked from the previous frame.
     max_faces : int, default 4
         Faces :func:`detect_landmarks` fits before it keeps the largest.
+    engine : {"auto", "mediapipe", "litert"}, default "auto"
+        The engine (module docstring). "auto": the one named by the environment variable
+        ``FACEDYN_LANDMARKS_ENGINE`` when it is set, else mediapipe when installed, else
+        litert. A forced engine that is not installed raises
+        :class:`~facedyn.errors.LandmarkBackendMissingError` on use. ``refine`` applies to
+        mediapipe only (litert has no attention mesh).
     """
 
     refine: bool = True
     min_detection_confidence: float = 0.5
     min_tracking_confidence: float = 0.5
     max_faces: int = 4
+    engine: str = "auto"
 
     def __post_init__(self) -> None:
         checks = [
@@ -266,6 +314,7 @@ class LandmarkParams:
             ("min_detection_confidence", 0.0 <= self.min_detection_confidence <= 1.0, "in [0, 1]"),
             ("min_tracking_confidence", 0.0 <= self.min_tracking_confidence <= 1.0, "in [0, 1]"),
             ("max_faces", isinstance(self.max_faces, int) and self.max_faces >= 1, "an int >= 1"),
+            ("engine", self.engine in ("auto", *ENGINES), f"one of {('auto', *ENGINES)}"),
         ]
         for key, ok, want in checks:
             if not ok:
@@ -283,16 +332,113 @@ def _mediapipe_root() -> Path | None:
     return Path(next(iter(spec.submodule_search_locations)))
 
 
-def available() -> bool:
-    """Whether the optional landmark detector (mediapipe with its face-mesh models) is installed.
+def _mediapipe_ready() -> bool:
+    root = _mediapipe_root()
+    return root is not None and all((root / m).is_file() for m in _MODELS)
+
+
+def _wanted(params: LandmarkParams) -> str:
+    """The engine asked for: ``params.engine``, else the environment variable, else "auto"."""
+    if params.engine != "auto":
+        return params.engine
+    env = os.environ.get(ENGINE_ENV, "").strip().lower()
+    if env in ("", "auto"):
+        return "auto"
+    if env not in ENGINES:
+        raise LandmarkInputError(
+            f"{ENGINE_ENV}={env!r} names no landmark engine; set it to one of "
+            f"{', '.join(('auto', *ENGINES))} or unset it."
+        )
+    return env
+
+
+def engine_name(params: LandmarkParams = LandmarkParams()) -> str | None:
+    """Which engine ``params`` select: "mediapipe", "litert", or None when it is not installed.
+
+    Parameters
+    ----------
+    params : LandmarkParams, optional
+        ``engine="auto"`` (the default) follows ``FACEDYN_LANDMARKS_ENGINE`` when set, else
+        takes mediapipe when installed with its models, else litert when ai-edge-litert and
+        the model files are installed.
+
+    Returns
+    -------
+    str or None
+
+    Raises
+    ------
+    LandmarkInputError
+        ``FACEDYN_LANDMARKS_ENGINE`` names no engine.
+    """
+    want = _wanted(params)
+    if want in ("auto", "mediapipe") and _mediapipe_ready():
+        return "mediapipe"
+    if want in ("auto", "litert") and _litert_mesh.missing() is None:
+        return "litert"
+    return None
+
+
+def engine(params: LandmarkParams = LandmarkParams()) -> str | None:
+    """Name of the backend that runs with ``params`` (for a record of which one ran).
+
+    Returns
+    -------
+    str or None
+        ``"mediapipe-<version>-attention-mesh"`` (``-face-mesh`` with ``refine=False``),
+        ``"litert-face-mesh"``, or None when the selected engine is not installed.
+    """
+    name = engine_name(params)
+    if name == "litert":
+        return "litert-face-mesh"
+    if name == "mediapipe":
+        try:
+            version = importlib.metadata.version("mediapipe")
+        except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a bare copy
+            version = "unknown"
+        return f"mediapipe-{version}-{'attention' if params.refine else 'face'}-mesh"
+    return None
+
+
+def available(params: LandmarkParams = LandmarkParams()) -> bool:
+    """Whether a landmark engine is installed (the one ``params`` select, see :func:`engine`).
 
     Returns
     -------
     bool
-        False also when a mediapipe release without the model files is installed.
+        False also when a mediapipe release without the model files is installed and litert
+        is not.
     """
-    root = _mediapipe_root()
-    return root is not None and all((root / m).is_file() for m in _MODELS)
+    return engine_name(params) is not None
+
+
+def install_hint(params: LandmarkParams = LandmarkParams()) -> str:
+    """How to install the engine ``params`` select (a phrase for an error message)."""
+    return LITERT_INSTALL_HINT if _wanted(params) == "litert" else INSTALL_HINT
+
+
+def _resolve(params: LandmarkParams) -> str:
+    """The engine to run; raises when a forced litert cannot (mediapipe raises in _solution)."""
+    want = _wanted(params)
+    if want == "auto":
+        return engine_name(params) or "mediapipe"
+    if want == "litert" and (why := _litert_mesh.missing()) is not None:
+        raise LandmarkBackendMissingError(
+            f"the litert landmark engine was asked for but {why}; {LITERT_INSTALL_HINT}."
+        )
+    return want
+
+
+@functools.cache
+def _litert_model() -> _litert_mesh.FaceMesh:
+    """The litert engine's two interpreters, loaded once (one thread each)."""
+    try:
+        return _litert_mesh.FaceMesh(num_threads=1)
+    except (ImportError, ValueError, RuntimeError) as e:
+        raise LandmarkBackendMissingError(
+            f"the litert landmark engine cannot load its runtime or models ({e}); "
+            f"{LITERT_INSTALL_HINT}."
+        ) from e
 
 
 @functools.cache
@@ -345,6 +491,42 @@ def _static_graph(params: LandmarkParams) -> Any:
     return _graph(params, static=True)
 
 
+_Found = tuple[list[NDArray[np.float64]], list[tuple[NDArray[np.float64], float]]]
+
+
+def _static_runner(params: LandmarkParams) -> Callable[[NDArray[np.uint8]], _Found]:
+    """Meshes and detections of one image with the selected engine (detector every call)."""
+    if _resolve(params) == "litert":
+        return functools.partial(
+            _litert_model().faces,
+            min_detection=params.min_detection_confidence,
+            min_presence=params.min_tracking_confidence,
+            max_faces=params.max_faces,
+        )
+    return functools.partial(_run, _static_graph(params))
+
+
+class _MediapipeVideo:
+    """MediaPipe's video graph behind the interface of :class:`_litert_mesh.VideoMesh`."""
+
+    def __init__(self, params: LandmarkParams) -> None:
+        self._graph = _graph(params, static=False)
+
+    def process(self, rgb: NDArray[np.uint8]) -> _Found:
+        return _run(self._graph, rgb)
+
+    def close(self) -> None:
+        self._graph.close()
+
+
+def _video_runner(params: LandmarkParams) -> _MediapipeVideo | _litert_mesh.VideoMesh:
+    if _resolve(params) == "litert":
+        return _litert_mesh.VideoMesh(
+            _litert_model(), params.min_detection_confidence, params.min_tracking_confidence
+        )
+    return _MediapipeVideo(params)
+
+
 def _rgb(image: ArrayLike) -> NDArray[np.uint8]:
     a = np.asarray(image)
     if a.dtype != np.uint8 or not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)):
@@ -360,7 +542,7 @@ def _rgb(image: ArrayLike) -> NDArray[np.uint8]:
     return np.ascontiguousarray(a)
 
 
-def _run(graph: Any, rgb: NDArray[np.uint8]) -> tuple[list[NDArray], list[tuple[NDArray, float]]]:
+def _run(graph: Any, rgb: NDArray[np.uint8]) -> _Found:
     """Face meshes (px) and detections ((x0, y0, x1, y1) px, score) of one image."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=_MP_WARNING, category=UserWarning)
@@ -409,7 +591,8 @@ def detect_landmarks(
     Raises
     ------
     LandmarkBackendMissingError
-        mediapipe 0.10.14 is not installed (the message gives the install command).
+        The selected engine (:func:`engine_name`) is not installed (the message gives the
+        install command).
     LandmarkInputError
         The image is not a uint8 RGB or gray array, or is smaller than 16 px.
 
@@ -420,8 +603,8 @@ def detect_landmarks(
     of 512, missed at 69 px). When the whole image gives no face, the search is repeated in
     3x3 overlapping windows of half its height and width, which halves that limit.
 
-    The graph is built once per ``params`` and reused; it is not thread-safe (facedyn runs
-    parallel work in separate processes).
+    The graph (mediapipe) or the interpreters (litert) are built once and reused; they are not
+    thread-safe (facedyn runs parallel work in separate processes).
     """
     return _detect(_rgb(image_rgb), params)[0]
 
@@ -453,7 +636,7 @@ def _detect(
     Also returns whether it was found in a window only (the detector misses it in the whole
     image: it is small).
     """
-    graph = _static_graph(params)
+    run = _static_runner(params)
     h, w = rgb.shape[:2]
     groups = ([(0, 0, w, h)], _windows(rgb.shape)) if windows is None else (windows,)
     for k, group in enumerate(groups):
@@ -461,7 +644,7 @@ def _detect(
         for x0, y0, x1, y1 in group:
             if min(x1 - x0, y1 - y0) < 16:
                 continue
-            meshes, dets = _run(graph, np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+            meshes, dets = run(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
             off = np.array([x0, y0], float)
             dets = [(b + np.tile(off, 2), sc) for b, sc in dets]
             found += [(m + off, dets) for m in meshes]
@@ -483,7 +666,10 @@ class LandmarkTracker:
     (whole frame, then windows). A face found only in a window (too small for the whole
     frame) is followed by detecting it again on every frame in a window 3 times its box
     around its last position, until its box reaches 1/5 of the longer image side. Measured
-    frames/s are in bench/results/landmarks.md.
+    frames/s are in bench/results/landmarks.md (mediapipe) and
+    bench/results/landmarks_engines.md (both engines). The litert engine carries the region
+    the same way (:class:`facedyn._litert_mesh.VideoMesh`: a square 1.5 times the mesh's box,
+    rotated by the eye line).
 
     Parameters
     ----------
@@ -534,8 +720,8 @@ class LandmarkTracker:
             small = lm is not None and max(lm.box[2:]) < _LARGE * max(rgb.shape[:2])
         else:
             if self._graph is None:
-                self._graph = _graph(self.params, static=False)
-            meshes, dets = _run(self._graph, rgb)
+                self._graph = _video_runner(self.params)
+            meshes, dets = self._graph.process(rgb)
             if meshes:
                 lm = _landmarks(meshes[0], dets, self._score)
         if lm is None:  # lost, or never found in the whole frame: search the windows too
