@@ -6,7 +6,7 @@
 # nothing here (or in the README's commands) needs the venv on PATH.
 SHELL := /bin/bash
 PYTHON ?= python3
-VENV := .venv
+VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CORES ?= 2
@@ -20,30 +20,60 @@ SPEAKER ?= s1
 GRID_URL ?= https://zenodo.org/records/3625687/files
 GRID_LOCAL ?= $(wildcard ../shared/data/grid/$(SPEAKER))
 
-.PHONY: demo test report lint bench-install install landmarks-install grid clean
+.PHONY: demo test report lint bench-install install landmarks-install landmarks-litert grid clean
 install: $(STAMP)
 
-# pip check, allowing only the requirements mediapipe 0.10.14 declares but the face mesh never
-# imports (landmarks-install leaves them out on purpose; see requirements-landmarks.lock).
-PIP_CHECK_UNUSED := ^mediapipe 0[.]10[.]14 requires (jax|jaxlib|opencv-contrib-python|sounddevice), which is not installed[.]$$
+# pip check, allowing only the requirements mediapipe 0.10.14 and ai-edge-litert 2.4.1 declare
+# but the face mesh never imports (left out on purpose; see requirements-landmarks*.lock).
+PIP_CHECK_UNUSED := ^(mediapipe 0[.]10[.]14 requires (jax|jaxlib|opencv-contrib-python|sounddevice)|ai-edge-litert 2[.]4[.]1 requires (backports-strenum|flatbuffers|ml-dtypes|protobuf)), which is not installed[.]$$
 pip-check = out="$$($(BIN)/python -m pip check)"; \
 	bad="$$(printf '%s\n' "$$out" | grep -Ev '$(PIP_CHECK_UNUSED)|^No broken requirements found[.]$$')"; \
 	if [ -n "$$bad" ]; then printf '%s\n' "$$bad"; exit 1; fi; echo "pip check: ok"
+
+# The litert engine of facedyn.landmarks: the runtime (requirements-landmarks-litert.lock) and
+# the two models of the mediapipe 0.10.14 wheel (Apache-2.0; its licence is copied beside
+# them), fetched once here, checked against the wheel's SHA-256, extracted into
+# $(VENV)/share/facedyn/models, where facedyn finds them (sys.prefix); nothing at run time.
+MP_WHEEL := mediapipe-0.10.14-cp312-cp312-manylinux_2_17_x86_64.manylinux2014_x86_64.whl
+MP_WHEEL_SHA256 := 9b1e72d754cd9e1b4b88d80ec9ead2f1cbe8424b7f883d3bda53341b982a9f8b
+LANDMARK_MODELS := $(VENV)/share/facedyn/models
+define litert-install
+	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks-litert.lock
+	@if [ ! -f $(LANDMARK_MODELS)/.mediapipe-0.10.14 ]; then \
+		tmp="$$(mktemp -d)" && trap 'rm -rf "$$tmp"' EXIT && \
+		$(BIN)/python -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
+			--platform manylinux_2_17_x86_64 -d "$$tmp" mediapipe==0.10.14 && \
+		echo "$(MP_WHEEL_SHA256)  $$tmp/$(MP_WHEEL)" | sha256sum --check --quiet && \
+		$(BIN)/python -c 'import sys, zipfile, pathlib; z = zipfile.ZipFile(sys.argv[1]); \
+			d = pathlib.Path(sys.argv[2]); d.mkdir(parents=True, exist_ok=True); \
+			[(d / n.rsplit("/", 1)[1]).write_bytes(z.read(n)) for n in sys.argv[3:]]; \
+			(d / "LICENSE.mediapipe").write_bytes(z.read("mediapipe-0.10.14.dist-info/LICENSE"))' \
+			"$$tmp/$(MP_WHEEL)" $(LANDMARK_MODELS) \
+			mediapipe/modules/face_detection/face_detection_short_range.tflite \
+			mediapipe/modules/face_landmark/face_landmark.tflite && \
+		touch $(LANDMARK_MODELS)/.mediapipe-0.10.14 && \
+		echo "landmarks: models extracted into $(LANDMARK_MODELS)"; fi
+endef
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
 
 # Reinstall only when a lock or the project metadata change (idempotent second run).
-# The facial landmarks (facedyn.landmarks: mediapipe 0.10.14 face mesh, Apache-2.0) come with
-# the install where a wheel exists (CPython <= 3.12); elsewhere the tracker uses the Haar face
-# box, and everything else works the same.
-$(STAMP): requirements.lock requirements-landmarks.lock pyproject.toml | $(BIN)/python
+# The facial landmarks (facedyn.landmarks, Apache-2.0 models) come with the install: the
+# mediapipe 0.10.14 face mesh where its wheel exists (CPython <= 3.12), else the litert engine
+# (the same detector and the plain face mesh on ai-edge-litert, see litert-install above).
+PY_LT_313 := $(shell $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) -c "import sys; print(int(sys.version_info < (3, 13)))" 2>/dev/null)
+$(STAMP): requirements.lock requirements-landmarks.lock requirements-landmarks-litert.lock \
+		pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements.lock
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation --no-index -e .
-	@if $(BIN)/python -c "import sys; sys.exit(sys.version_info >= (3, 13))"; then \
-		$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks.lock; \
-	else echo "landmarks: no mediapipe 0.10.14 wheel for this Python; the Haar face box is used"; fi
+ifeq ($(PY_LT_313),1)
+	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks.lock
+else
+	@echo "landmarks: no mediapipe 0.10.14 wheel for this Python; installing the litert engine"
+	$(litert-install)
+endif
 	@$(pip-check)
 	touch $@
 
@@ -78,11 +108,23 @@ grid: $(STAMP)
 bench-install: $(STAMP)
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements-bench.lock
 
-# The facial landmarks alone (make install already brings them where a wheel exists).
+# The facial landmarks alone (make install already brings them): mediapipe on CPython <= 3.12,
+# the litert engine on >= 3.13.
 landmarks-install: $(STAMP)
+ifeq ($(PY_LT_313),1)
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks.lock
+else
+	$(litert-install)
+endif
 	@$(pip-check)
-	$(BIN)/python -c "import sys, facedyn.landmarks as m; sys.exit(0 if m.available() else 'mediapipe has no face-mesh models')"
+	$(BIN)/python -c "import sys, facedyn.landmarks as m; print('landmarks:', m.engine()); sys.exit(0 if m.available() else 'no landmark engine works')"
+
+# The litert engine on any Python (beside mediapipe on <= 3.12, to compare them:
+# FACEDYN_LANDMARKS_ENGINE=litert or LandmarkParams(engine="litert") forces it).
+landmarks-litert: $(STAMP)
+	$(litert-install)
+	@$(pip-check)
+	$(BIN)/python -c "import sys, facedyn.landmarks as m; p = m.LandmarkParams(engine='litert'); print('landmarks:', m.engine(p)); sys.exit(0 if m.available(p) else 'the litert engine does not work')"
 
 clean:
 	rm -rf results logs .snakemake
