@@ -265,7 +265,8 @@ def test_cut_to_black_halfway_ends_the_segment(demo, tmp_path):
     np.testing.assert_array_equal(tr.segments, [[0, 30]])
     assert np.isnan(tr.points[30:]).all() and np.isfinite(tr.points[:30]).all()
     stats = json.loads(out.with_suffix(".json").read_text())
-    assert stats["segments"] == [[0, 30]] and stats["events"][-1]["event"] == "lost"
+    assert stats["segments"] == [[0, 30]] and stats["events"][-1]["event"] == "blank"
+    assert stats["untrusted_frames"]["blank"] == 30 and stats["untracked_frames"] == 30
 
 
 def test_all_black_clip_says_nothing_usable_remains(demo, tmp_path, capsys):

@@ -202,12 +202,18 @@ def test_face_that_leaves_ends_the_segment(affine_clip):
     tr = track(frames, PARAMS)
     np.testing.assert_array_equal(tr.segments, [[0, 40]])
     assert np.isnan(tr.points[40:]).all() and np.isfinite(tr.points[:40]).all()
-    assert any(e["event"] == "lost" for e in tr.stats["events"])
+    # a blank picture carries no face: the segment ends there, and the frames are counted
+    assert {"frame": 40, "event": "blank"} in tr.stats["events"]
+    assert tr.stats["untrusted_frames"]["blank"] == 10 and tr.stats["untracked_frames"] == 10
 
 
 def test_nothing_usable_says_so(affine_clip):
-    blank = [np.full((H, W, 3), 90, np.uint8)] * 5
+    # a smooth ramp: a picture, but no corner to track
+    ramp = np.broadcast_to(np.linspace(40, 200, W).astype(np.uint8)[None, :, None], (H, W, 3))
     with pytest.raises(TooFewPointsError, match=r"at most 0 points were detected"):
+        track([np.ascontiguousarray(ramp)] * 2, PARAMS)
+    blank = [np.full((H, W, 3), 90, np.uint8)] * 5
+    with pytest.raises(NoFaceFoundError, match=r"in any of the 5 frames .*5 blank"):
         track(blank, PARAMS)
     with pytest.raises(NoFaceFoundError, match="no face was found in any of the 5 frames"):
         track(blank, TrackingParams(landmarks="off"))
@@ -394,6 +400,8 @@ def _appearance_change_clip(rng) -> tuple[list[np.ndarray], tuple[int, int, int,
         elif 9 <= t <= 12:
             a = (t - 8) / 4
             img[y0:y1, x0:x1] = ((1 - a) * slid(6.0) + a * base)[y0:y1, x0:x1]
+        # a camera's noise (without it the still frames would be a frozen picture)
+        img = img + rng.normal(0.0, 0.6, img.shape)
         frames.append(np.dstack([np.clip(np.round(img), 0, 255).astype(np.uint8)] * 3))
     return frames, (x0, x1, y0, y1)
 
@@ -514,3 +522,66 @@ def test_lips_follow_the_landmark_detector_on_a_real_video():
     path = _talking("hdtf_katiehill_8s.mp4")
     lip = bench.lip_correlation(_tracked(path), path)
     assert lip["r_inner"] >= 0.85 and lip["r_outer"] >= 0.85, lip
+
+
+# --------------------------------------------------------------- frames without a trustworthy face
+def _open_gop(frame: np.ndarray, share: float, rng) -> np.ndarray:
+    """What a decoder shows before the first clean picture of an open GOP: grey, with a
+    share of the picture's 16x16 blocks decoded."""
+    out = np.full_like(frame, 128)
+    for by in range(0, frame.shape[0], 16):
+        for bx in range(0, frame.shape[1], 16):
+            if rng.random() < share:
+                out[by : by + 16, bx : bx + 16] = frame[by : by + 16, bx : bx + 16]
+    return out
+
+
+def test_broken_start_is_tracked_from_the_first_clean_frame(affine_clip, rng):
+    _big, _gs, frames = affine_clip
+    garbage = [_open_gop(frames[t], 0.1 + 0.1 * t, rng) for t in range(8)]
+    tr = track(garbage + list(frames[8:40]), PARAMS)
+    # nothing is tracked in the garbage, everything from the first clean frame on
+    assert tr.stats["first_frame"] == 8 and tr.stats["untrusted_frames"]["garbage"] == 8
+    np.testing.assert_array_equal(tr.segments, [[8, 40]])
+    np.testing.assert_array_equal(tr.reference_frame, frames[8])
+    assert tr.n_points == 200 and tr.valid[8:].mean() > 0.99
+
+
+def test_garbage_mid_clip_ends_the_segment_and_tracking_resumes(affine_clip, rng):
+    _big, gs, frames = affine_clip
+    clip = list(frames[:50])
+    for t in range(20, 26):  # a damaged stretch: most blocks grey
+        clip[t] = _open_gop(frames[t], 0.4, rng)
+    tr = track(clip, PARAMS)
+    np.testing.assert_array_equal(tr.segments, [[0, 20], [26, 50]])
+    assert tr.stats["untrusted_frames"]["garbage"] == 6
+    assert [e["event"] for e in tr.stats["events"]] == ["detected", "garbage", "reacquired"]
+    # the same points, in the same place
+    truth = np.stack([_apply(g, tr.points[0].astype(float)) for g in gs[:50]])
+    err = np.linalg.norm(tr.points - truth, axis=2)
+    assert np.nanpercentile(err[26:], 95) < 0.3
+
+
+def test_frozen_picture_is_untracked(affine_clip):
+    _big, _gs, frames = affine_clip
+    # frame 20 repeats for 8 frames (a stalled stream), frame 35 once (frame-rate conversion)
+    clip = list(frames[:21]) + [frames[20]] * 8 + list(frames[21:35]) + [frames[35]] * 2
+    tr = track(clip, PARAMS)
+    assert tr.stats["untrusted_frames"]["frozen"] == 8
+    np.testing.assert_array_equal(tr.segments, [[0, 21], [29, len(clip)]])
+    assert np.isnan(tr.points[21:29]).all()
+
+
+def test_false_start_point_set_is_detected_again(rng, affine_clip):
+    # the first frames show something else (a clip spliced on the front): the point set
+    # detected there never registers into the face that follows, so it is replaced
+    _big, _gs, frames = affine_clip
+    other = _texture(np.random.default_rng(99))
+    intro = [_render(other, _affine(t)) for t in range(6)]
+    tr = track(intro + list(frames[:40]), PARAMS)
+    assert tr.stats["point_set_restarts"] == 1
+    assert any(e["event"] == "restarted" for e in tr.stats["events"])
+    first = tr.stats["first_frame"]
+    assert 6 <= first <= 6 + 4  # within 0.2 s of the face appearing
+    np.testing.assert_array_equal(tr.reference_frame, frames[first - 6])
+    assert tr.segments[-1][1] == 46 and tr.valid[first:].mean() > 0.95

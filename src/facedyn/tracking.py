@@ -139,6 +139,35 @@ _QUALITY_STEPS = (0.01, 0.003, 0.001)
 _SPACING_PACKING = 1.6
 _SPACING_STEP = 0.85
 _SPACING_MIN = 2.0
+#: Frames that carry no trustworthy face are left untracked (outside every segment):
+#: - *blank*: the 64 px thumbnail has a standard deviation below _BLANK_STD grey levels (a
+#:   black, grey or single-colour frame; the real recordings measured have 37 or more);
+#: - *garbage*: in the face's region, more than _GREY_MAX of the 16x16 blocks (the codec's
+#:   macroblock grid) are decoder grey fill -- luma within _GREY_TOL of 128, standard
+#:   deviation below _GREY_STD, chroma within _GREY_CHROMA of neutral -- or the luma steps
+#:   at the block boundaries are more than _BLOCKY_MAX times the mean step (blocks pasted
+#:   into a picture they do not belong to). Measured on 13 real recordings (10 GRID clips,
+#:   the 3 talking videos, every 3rd frame): grey fill 0 of the blocks of every frame,
+#:   boundary ratio 1.10-1.71; an open-GOP start with 97 % of its blocks decoded: 3.5 % grey
+#:   fill, ratio 2.7. Where the region has no colour at all (black-and-white video) only
+#:   exact fill counts (128 +- 2, deviation below 0.5), so grey skin is not taken for fill;
+#: - *frozen*: the picture repeats exactly (mean absolute difference below _FROZEN_DIFF grey
+#:   levels) for _FROZEN_RUN frames or more: every repeat is untracked (a single repeated
+#:   frame, as frame-rate conversion makes, is kept).
+_BLANK_STD = 4.0
+_GREY_TOL = 12.0
+_GREY_STD = 3.0
+_GREY_CHROMA = 3.0
+_GREY_MAX = 0.03
+_BLOCKY_MAX = 3.0
+_MB = 16
+_FROZEN_DIFF = 0.05
+_FROZEN_RUN = 3
+#: Without a dataset reference, a point set that was tracked for less than _RESTART_SECONDS
+#: and then refuses to register into a face found on _RESTART_REFUSALS frames in a row was a
+#: false start: it is detected again on the face that is there.
+_RESTART_SECONDS = 1.0
+_RESTART_REFUSALS = 3
 
 
 @dataclass(frozen=True)
@@ -497,6 +526,57 @@ def _polygon_mask(polygon: NDArray[np.float64], shape: tuple[int, int]) -> NDArr
     mask = np.zeros(shape, np.uint8)
     cv2.fillPoly(mask, [np.round(polygon).astype(np.int32).reshape(-1, 1, 2)], 1)
     return mask.astype(bool)
+
+
+def _region_garbage(
+    image: NDArray[np.uint8], box: tuple[float, float, float, float], margin: float = 0.1
+) -> bool:
+    """Whether the face region ``box`` (x, y, w, h; widened by ``margin``) of ``image`` is
+    decoder garbage: grey fill or pasted blocks (see _GREY_MAX and _BLOCKY_MAX)."""
+    h, w = image.shape[:2]
+    x, y, bw, bh = box
+    x0 = max(0, int((x - margin * bw) // _MB) * _MB)
+    y0 = max(0, int((y - margin * bh) // _MB) * _MB)
+    x1 = min(w // _MB * _MB, math.ceil((x + (1 + margin) * bw) / _MB) * _MB)
+    y1 = min(h // _MB * _MB, math.ceil((y + (1 + margin) * bh) / _MB) * _MB)
+    if x1 - x0 < 2 * _MB or y1 - y0 < 2 * _MB:
+        return False
+    crop = image[y0:y1, x0:x1]
+    rows, cols = (y1 - y0) // _MB, (x1 - x0) // _MB
+    if crop.ndim == 3:
+        yuv = cv2.cvtColor(np.ascontiguousarray(crop), cv2.COLOR_RGB2YUV).astype(np.float32)
+        luma = yuv[:, :, 0]
+        chroma = np.abs(yuv[:, :, 1:] - 128.0).reshape(rows, _MB, cols, _MB, 2).mean(axis=(1, 3))
+        neutral = (chroma < _GREY_CHROMA).all(axis=2)
+    else:
+        luma = crop.astype(np.float32)
+        neutral = np.ones((rows, cols), bool)
+    blocks = luma.reshape(rows, _MB, cols, _MB)
+    # in a picture with colour, grey fill is decoder garbage; in a black-and-white one only
+    # exact fill is (grey skin must not count)
+    tol, flat = (_GREY_TOL, _GREY_STD) if not neutral.all() else (2.0, 0.5)
+    fill = (
+        neutral
+        & (np.abs(blocks.mean(axis=(1, 3)) - 128.0) < tol)
+        & (blocks.std(axis=(1, 3)) < flat)
+    )
+    if fill.sum() >= 2 and fill.mean() > _GREY_MAX:
+        return True
+    dx = np.abs(np.diff(luma, axis=1))
+    dy = np.abs(np.diff(luma, axis=0))
+    step = 0.5 * (dx.mean() + dy.mean())
+    edge = 0.5 * (dx[:, _MB - 1 :: _MB].mean() + dy[_MB - 1 :: _MB, :].mean())
+    return bool(step > 0.5 and edge > _BLOCKY_MAX * step)
+
+
+def _points_box(
+    pts: NDArray[np.float32], margin: float = 0.25
+) -> tuple[float, float, float, float]:
+    """Box (x, y, w, h) around points, widened by ``margin`` of its size on each side."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    size = np.maximum(hi - lo, 1.0)
+    lo, size = lo - margin * size, size * (1 + 2 * margin)
+    return float(lo[0]), float(lo[1]), float(size[0]), float(size[1])
 
 
 _CASCADE: list[cv2.CascadeClassifier] = []
@@ -1061,7 +1141,9 @@ class _Segment:
 class _Tracker:
     """Frame-by-frame engine of :func:`track` (see its Notes)."""
 
-    def __init__(self, params: TrackingParams, reference: Tracks | None, source: str) -> None:
+    def __init__(
+        self, params: TrackingParams, reference: Tracks | None, source: str, fps: float = 25.0
+    ) -> None:
         self.p = params
         self.source = source
         self.backend = _landmark_backend(params) if params.mask == "auto" else None
@@ -1096,6 +1178,15 @@ class _Tracker:
         self.renewed = 0
         self.fb_max: NDArray[np.float32] | None = None
         self.shape: tuple[int, int] | None = None
+        # frames without a trustworthy face (see _BLANK_STD ...): counts by reason, the run
+        # of exact repeats ending at the current frame, and whether the last frame was one
+        self.untrusted = {"blank": 0, "garbage": 0, "frozen": 0}
+        self.prev_full: NDArray[np.uint8] | None = None
+        self.repeats = 0
+        self.last_untrusted = -2  # the last frame without a trustworthy face
+        self.restarts = 0
+        self.refused = 0  # registrations refused in a row on frames with a face
+        self.fps = float(fps)
         if reference is not None:
             self._adopt_reference(reference)
 
@@ -1134,6 +1225,19 @@ class _Tracker:
             if face is None and self.p.mask == "auto":
                 return False
         mask, polygon = _mask_from_face(face, gray.shape, self.p)
+        if face is not None:
+            region = face.box
+        else:
+            ys, xs = np.nonzero(mask)
+            region = (
+                (float(xs.min()), float(ys.min()), float(np.ptp(xs) + 1), float(np.ptp(ys) + 1))
+                if xs.size
+                else None
+            )
+        if region is not None and _region_garbage(frame, region):
+            # a "face" in decoder garbage is not believed: no point set is built on it
+            self._untrusted_frame(t, "garbage")
+            return False
         size = face.size if face is not None else float(np.sqrt(mask.sum()) * 1.6)
         rp = resolve_params(self.p, size)
         pts = detect_points(gray, mask, self.p, block_size=int(rp["block_size"]))
@@ -1186,6 +1290,9 @@ class _Tracker:
             if face is None:
                 return None
         assert self.ref_gray is not None and self.ref_pts is not None
+        if _region_garbage(frame, face.box if face is not None else _points_box(self.ref_pts)):
+            self._untrusted_frame(t, "garbage")
+            return None
         rp = dict(self.rp)
         if face is not None:
             rp = resolve_params(self.p, face.size)
@@ -1248,6 +1355,45 @@ class _Tracker:
         return jump
 
     # ------------------------------------------------------------------ frames
+    def _untrusted_frame(self, t: int, why: str, first: int | None = None) -> None:
+        """Frame ``t`` (and back to ``first``) carries no trustworthy face: the segment, if
+        any, ends before it, and the frame stays untracked."""
+        first = t if first is None else first
+        self.untrusted[why] += t - first + 1
+        if self.seg is not None:
+            self._end_segment(max(first, self.seg.start), why)
+        elif self.last_untrusted != first - 1:
+            self.events.append({"frame": int(first), "event": why})
+        self.last_untrusted = t
+
+    def _picture_untrusted(self, t: int, gray: NDArray[np.uint8]) -> bool:
+        """Whole-picture checks of frame ``t``: blank, or frozen (see _FROZEN_RUN)."""
+        prev, self.prev_full = self.prev_full, gray
+        assert self.thumb is not None
+        if float(self.thumb.std()) < _BLANK_STD:
+            self.repeats = 0
+            self._untrusted_frame(t, "blank")
+            return True
+        same = prev is not None and float(cv2.absdiff(prev, gray).mean()) < _FROZEN_DIFF
+        self.repeats = self.repeats + 1 if same else 0
+        if self.repeats + 1 >= _FROZEN_RUN:
+            # the earlier repeats of this run were tracked: they leave the segment too
+            first = t if self.repeats + 1 > _FROZEN_RUN else t - self.repeats + 1
+            self._untrusted_frame(t, "frozen", first)
+            return True
+        return False
+
+    def _restart_point_set(self) -> None:
+        """Forget a point set detected in this clip that no kept segment uses (a false start:
+        the 'face' it was detected on was not the face that followed)."""
+        self.ref_pts = None
+        self.segments = []
+        self.seg = None
+        self.restarts += 1
+        self.refused = 0
+        if self.lm_tracker is not None:
+            self.lm_tracker.reset()
+
     def feed(self, t: int, frame: NDArray[np.uint8]) -> None:
         gray = _gray(frame)
         if self.shape is None:
@@ -1263,6 +1409,14 @@ class _Tracker:
         self.lmk.append(None)
         self.anc.append(None)
         jump = self._is_jump(gray)
+        counted = sum(self.untrusted.values())
+        if self._picture_untrusted(t, gray):
+            return
+        if self.last_untrusted == t - 1:
+            # the picture may be back: look for the face at once, with a fresh landmark tracker
+            self.next_try, self.misses = t, 0
+            if self.lm_tracker is not None:
+                self.lm_tracker.reset()
         if self.ref_pts is None:
             self._establish(t, frame, gray)
             return
@@ -1272,10 +1426,34 @@ class _Tracker:
                 return
             first = not self.segments and not self.events
             if self._try_register(t, frame, gray, "registered" if first else "reacquired"):
-                self.misses = 0
-            else:
-                self.misses += 1
-                self.next_try = t + min(8, 2 ** max(0, self.misses - 4))
+                self.misses = self.refused = 0
+                return
+            if sum(self.untrusted.values()) > counted:
+                return  # garbage where the face is: not a miss, try again next frame
+            # a face is here: found on this frame, or (a mask given, no face detection) a
+            # trusted picture
+            here = self._faces.get(t) is not None or (
+                self.p.mask != "auto" and self.backend is None
+            )
+            self.refused = self.refused + 1 if here else 0
+            if (
+                self.reference is None
+                and self.refused >= _RESTART_REFUSALS
+                and sum(b - a for a, b in self.segments) < _RESTART_SECONDS * self.fps
+            ):
+                # a face is here, the clip's own point set keeps failing to register into
+                # it, and less than _RESTART_SECONDS was tracked with that set: the set was
+                # a false start (detected on something that was not this face). It is
+                # replaced by one detected on this face; what it tracked is dropped.
+                self._restart_point_set()
+                self.events.append({"frame": int(t), "event": "restarted"})
+                self._establish(t, frame, gray)
+                return
+            self.misses += 1
+            self.next_try = t + min(8, 2 ** max(0, self.misses - 4))
+            return
+        if _region_garbage(frame, _points_box(self.seg.prev_pts)):
+            self._untrusted_frame(t, "garbage")
             return
         self._step(t, frame, gray, jump)
 
@@ -1666,7 +1844,7 @@ def track(
     """
     t_start = time.perf_counter()
     frames, rate, source, total = _frames(video, fps)
-    eng = _Tracker(params, reference, source)
+    eng = _Tracker(params, reference, source, rate)
     t = -1
     with Progress(total, f"track {Path(source).name}", unit="frame", enabled=progress) as bar:
         for t, frame in enumerate(frames):
@@ -1686,9 +1864,17 @@ def track(
             f"mask, give quality_level / min_distance yourself, or lower min_points."
         )
     if eng.ref_pts is None:
+        bad = {k: v for k, v in eng.untrusted.items() if v}
+        why = ""
+        if bad:
+            counts = ", ".join(f"{v} {k}" for k, v in bad.items())
+            why = (
+                f" ({sum(bad.values())} of them carry no trustworthy picture: {counts}; "
+                f"frames that are blank, decoder garbage or frozen are never tracked)"
+            )
         raise NoFaceFoundError(
-            f"no face was found in any of the {n_frames} frames of {source}; check that the "
-            f"video shows a frontal face, or give the mask yourself (`mask: polygon` with "
+            f"no face was found in any of the {n_frames} frames of {source}{why}; check that "
+            f"the video shows a frontal face, or give the mask yourself (`mask: polygon` with "
             f"`polygon: [[x, y], ...]` or `mask: image`) in the tracking config."
         )
     if not eng.segments:
@@ -1755,6 +1941,9 @@ def _assemble(
         "n_usable": int(usable.sum()),
         "segments": [list(map(int, s)) for s in eng.segments],
         "frames_tracked": n_in,
+        "untracked_frames": int(n_frames - n_in),
+        "untrusted_frames": dict(eng.untrusted),
+        "point_set_restarts": int(eng.restarts),
         "first_frame": int(eng.segments[0][0]),
         "events": eng.events,
         "filled_fraction": float(1.0 - valid[inside].mean()) if n_in else 1.0,
