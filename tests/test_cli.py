@@ -169,3 +169,23 @@ def test_quiet_and_verbose_set_the_log_level(tmp_path, flags, level):
     table.write_text("method\trmse_px\nfull\t1.0\n")
     assert main([*flags, "summarize", str(table), "--out", str(tmp_path / "s.tsv")]) == 0
     assert logging.getLevelName(logging.getLogger("facedyn").level) == level
+
+
+def test_outputs_say_which_landmark_backend_ran_and_what_was_untracked(tmp_path):
+    import json
+
+    from facedyn.stages import _tracking_note
+
+    clip = tmp_path / "clips" / "a"
+    clip.mkdir(parents=True)
+    stats = {"landmarks": None, "n_frames": 100, "untracked_frames": 12}
+    stats["untrusted_frames"] = {"blank": 0, "garbage": 9, "frozen": 0}
+    (clip / "tracks.json").write_text(json.dumps(stats))
+    lines = _tracking_note(tmp_path)
+    assert lines[0].startswith("WARNING") and "Haar face box" in lines[0]
+    assert "12 of 100 frames untracked (9 garbage)" in lines[1]
+    stats.update(landmarks="litert-face-mesh", untracked_frames=0)
+    (clip / "tracks.json").write_text(json.dumps(stats))
+    assert _tracking_note(tmp_path) == [
+        f"{tmp_path}: facial landmarks by litert-face-mesh (1 clips)"
+    ]

@@ -175,7 +175,18 @@ def _run_track(args: argparse.Namespace) -> None:
         reference=args.reference,
         figure=args.figure,
     )
-    print(f"{args.out}: {tracks.points.shape[1]} points x {tracks.points.shape[0]} frames")
+    st = tracks.stats
+    print(
+        f"{args.out}: {tracks.points.shape[1]} points x {tracks.points.shape[0]} frames "
+        f"({st.get('untracked_frames', 0)} untracked); landmarks: {st.get('landmarks')}"
+    )
+    if st.get("landmarks") is None and st.get("params", {}).get("mask") == "auto":
+        print(
+            "WARNING: no facial-landmark detector ran; the Haar face box placed the mask, and "
+            "the tracked lip opening follows the lips far less closely (README, 'Facial "
+            "landmarks'): `make install` installs a detector for this Python.",
+            file=sys.stderr,
+        )
 
 
 def _add_audio_features(sub: argparse._SubParsersAction) -> None:

@@ -212,9 +212,39 @@ def list_outputs(config_path: PathLike) -> list[str]:
         files = sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
         lines.append(f"{folder}/: {len(files)} files")
         lines += [f"  {p}" for p in files if p.suffix in shown and "sweep/nd~" not in str(p)]
+    for folder in folders:
+        lines += _tracking_note(folder)
     report = Path("results/report.html")
     if report.is_file():
         lines.append(f"report: {report}  (open it in a browser)")
+    return lines
+
+
+def _tracking_note(folder: Path) -> list[str]:
+    """Which landmark backend tracked the clips under ``folder``, and the frames left
+    untracked (no trustworthy face): said where a user looks, after ``make demo``."""
+    stats = [json.loads(p.read_text()) for p in sorted(folder.glob("clips/*/tracks.json"))]
+    if not stats:
+        return []
+    engines = sorted({str(s.get("landmarks")) for s in stats if s.get("landmarks")})
+    untrusted: dict[str, int] = {}
+    for s in stats:
+        for k, v in (s.get("untrusted_frames") or {}).items():
+            untrusted[k] = untrusted.get(k, 0) + int(v)
+    untracked = sum(int(s.get("untracked_frames", 0)) for s in stats)
+    frames = sum(int(s.get("n_frames", 0)) for s in stats)
+    lines = []
+    if engines:
+        lines.append(f"{folder}: facial landmarks by {', '.join(engines)} ({len(stats)} clips)")
+    else:
+        lines.append(
+            f"WARNING {folder}: no facial-landmark detector ran; the tracker used the Haar face "
+            f"box, whose lip opening follows the lips far less closely (README, 'Facial "
+            f"landmarks'): run `make install` again, which installs one for this Python."
+        )
+    if untracked:
+        why = ", ".join(f"{v} {k}" for k, v in untrusted.items() if v) or "no face found"
+        lines.append(f"{folder}: {untracked} of {frames} frames untracked ({why})")
     return lines
 
 

@@ -1934,7 +1934,7 @@ def _assemble(
         "source": source,
         "params": dataclasses.asdict(params),
         "resolved": {k: float(v) for k, v in eng.rp.items()},
-        "landmarks": None if eng.backend is None else eng.backend.__name__,
+        "landmarks": None if eng.backend is None else eng.backend.engine(),
         "n_frames": int(n_frames),
         "n_detected": int(eng.n_detected),
         "n_points": int(l),
