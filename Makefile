@@ -25,13 +25,13 @@ install: $(STAMP)
 
 # pip check, allowing only the requirements mediapipe 0.10.14 and ai-edge-litert 2.4.1 declare
 # but the face mesh never imports (left out on purpose; see requirements-landmarks*.lock).
-PIP_CHECK_UNUSED := ^(mediapipe 0[.]10[.]14 requires (jax|jaxlib|opencv-contrib-python|sounddevice)|ai-edge-litert 2[.]4[.]1 requires (backports-strenum|flatbuffers|ml-dtypes|protobuf)), which is not installed[.]$$
+PIP_CHECK_UNUSED := ^(mediapipe 0[.]10[.]14 requires (jax|jaxlib|opencv-contrib-python|sounddevice)|ai-edge-litert 2[.]4[.]1 requires (backports-strenum|ml-dtypes|protobuf)), which is not installed[.]$$
 pip-check = out="$$($(BIN)/python -m pip check)"; \
 	bad="$$(printf '%s\n' "$$out" | grep -Ev '$(PIP_CHECK_UNUSED)|^No broken requirements found[.]$$')"; \
 	if [ -n "$$bad" ]; then printf '%s\n' "$$bad"; exit 1; fi; echo "pip check: ok"
 
 # The litert engine of facedyn.landmarks: the runtime (requirements-landmarks-litert.lock) and
-# the two models of the mediapipe 0.10.14 wheel (Apache-2.0; its licence is copied beside
+# the three models of the mediapipe 0.10.14 wheel (Apache-2.0; its licence is copied beside
 # them), fetched once here, checked against the wheel's SHA-256, extracted into
 # $(VENV)/share/facedyn/models, where facedyn finds them (sys.prefix); nothing at run time.
 MP_WHEEL := mediapipe-0.10.14-cp312-cp312-manylinux_2_17_x86_64.manylinux2014_x86_64.whl
@@ -39,7 +39,7 @@ MP_WHEEL_SHA256 := 9b1e72d754cd9e1b4b88d80ec9ead2f1cbe8424b7f883d3bda53341b982a9
 LANDMARK_MODELS := $(VENV)/share/facedyn/models
 define litert-install
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks-litert.lock
-	@if [ ! -f $(LANDMARK_MODELS)/.mediapipe-0.10.14 ]; then \
+	@if [ ! -f $(LANDMARK_MODELS)/.mediapipe-0.10.14-3 ]; then \
 		tmp="$$(mktemp -d)" && trap 'rm -rf "$$tmp"' EXIT && \
 		$(BIN)/python -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
 			--platform manylinux_2_17_x86_64 -d "$$tmp" mediapipe==0.10.14 && \
@@ -50,8 +50,9 @@ define litert-install
 			(d / "LICENSE.mediapipe").write_bytes(z.read("mediapipe-0.10.14.dist-info/LICENSE"))' \
 			"$$tmp/$(MP_WHEEL)" $(LANDMARK_MODELS) \
 			mediapipe/modules/face_detection/face_detection_short_range.tflite \
-			mediapipe/modules/face_landmark/face_landmark.tflite && \
-		touch $(LANDMARK_MODELS)/.mediapipe-0.10.14 && \
+			mediapipe/modules/face_landmark/face_landmark.tflite \
+			mediapipe/modules/face_landmark/face_landmark_with_attention.tflite && \
+		touch $(LANDMARK_MODELS)/.mediapipe-0.10.14-3 && \
 		echo "landmarks: models extracted into $(LANDMARK_MODELS)"; fi
 endef
 

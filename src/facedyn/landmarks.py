@@ -21,17 +21,17 @@ time.
   uses). So it is the extra ``facedyn[landmarks]``, installed without those by ``make
   landmarks-install`` from ``requirements-landmarks.lock`` (``make install`` brings it on
   CPython <= 3.12).
-- ``"litert"`` (``"litert-face-mesh"``, :mod:`facedyn._litert_mesh`): the same BlazeFace and
-  the plain 468-point face mesh ``face_landmark.tflite`` run by Google's ``ai-edge-litert``
-  runtime (Apache-2.0; wheels for CPython 3.10-3.14), with MediaPipe's anchors, box decoding,
-  weighted non-maximum suppression and region tracking written here in numpy. The attention
-  mesh needs a MediaPipe custom op that LiteRT lacks, so this engine gives 468 points without
-  the refined lips and irises. ``make landmarks-litert`` (and ``make install`` on CPython >=
-  3.13) installs the runtime from ``requirements-landmarks-litert.lock`` and extracts the two
-  model files from the mediapipe 0.10.14 wheel (fetched at install time, checked against its
-  SHA-256) into ``<sys.prefix>/share/facedyn/models`` (:func:`facedyn._litert_mesh.models_dir`),
-  where they are found without configuration. Its lip openings and points against the
-  MediaPipe engine are in ``bench/results/landmarks_engines.md``.
+- ``"litert"`` (``"litert-attention-mesh"``, or ``-face-mesh`` with ``refine=False``;
+  :mod:`facedyn._litert_mesh`): the same BlazeFace and face-mesh models run by Google's
+  ``ai-edge-litert`` runtime (Apache-2.0; wheels for CPython 3.10-3.14), with MediaPipe's
+  anchors, box decoding, weighted non-maximum suppression, region tracking and the attention
+  mesh's three custom ops written here in numpy. ``make landmarks-litert`` (and ``make
+  install`` on CPython >= 3.13) installs the runtime from
+  ``requirements-landmarks-litert.lock`` and extracts the three model files from the mediapipe
+  0.10.14 wheel (fetched at install time, checked against its SHA-256) into
+  ``<sys.prefix>/share/facedyn/models`` (:func:`facedyn._litert_mesh.models_dir`), where they
+  are found without configuration. Its points and lip openings against the MediaPipe engine
+  are in ``bench/results/landmarks_engines.md``.
 
 ``"auto"`` takes mediapipe when it is installed with its models, else litert when the runtime
 and the model files are there. MediaPipe, its model files and ai-edge-litert are all
@@ -165,7 +165,7 @@ INSTALL_HINT = (
 )
 LITERT_INSTALL_HINT = (
     "install it with `make landmarks-litert` (ai-edge-litert pinned in "
-    "requirements-landmarks-litert.lock, and the two model files extracted from the mediapipe "
+    "requirements-landmarks-litert.lock, and the model files extracted from the mediapipe "
     "0.10.14 wheel into <sys.prefix>/share/facedyn/models)"
 )
 #: Engines :attr:`LandmarkParams.engine` can force ("auto" picks the first installed).
@@ -201,9 +201,9 @@ class Landmarks:
         Whether the face detector ran on this frame (``False``: the face was tracked from the
         previous frame's landmarks, see :class:`LandmarkTracker`).
     mesh : ndarray of shape (n_mesh, 2), float64, or None
-        All face-mesh vertices in pixels (478 with the mediapipe engine and ``refine=True``,
-        468 without or with the litert engine); ``points`` is ``mesh[MESH_TO_68]``. Dense
-        anchors for :func:`piecewise_affine_map`.
+        All face-mesh vertices in pixels (478 with ``refine=True``, 468 without, with either
+        engine); ``points`` is ``mesh[MESH_TO_68]``. Dense anchors for
+        :func:`piecewise_affine_map`.
     """
 
     points: NDArray[np.float64]
@@ -298,8 +298,8 @@ class LandmarkParams:
         The engine (module docstring). "auto": the one named by the environment variable
         ``FACEDYN_LANDMARKS_ENGINE`` when it is set, else mediapipe when installed, else
         litert. A forced engine that is not installed raises
-        :class:`~facedyn.errors.LandmarkBackendMissingError` on use. ``refine`` applies to
-        mediapipe only (litert has no attention mesh).
+        :class:`~facedyn.errors.LandmarkBackendMissingError` on use. Both engines run the
+        same models (``refine`` chooses the mesh for both).
     """
 
     refine: bool = True
@@ -385,12 +385,13 @@ def engine(params: LandmarkParams = LandmarkParams()) -> str | None:
     Returns
     -------
     str or None
-        ``"mediapipe-<version>-attention-mesh"`` (``-face-mesh`` with ``refine=False``),
-        ``"litert-face-mesh"``, or None when the selected engine is not installed.
+        ``"mediapipe-<version>-attention-mesh"`` or ``"litert-attention-mesh"``
+        (``-face-mesh`` for both with ``refine=False``), or None when the selected engine is
+        not installed.
     """
     name = engine_name(params)
     if name == "litert":
-        return "litert-face-mesh"
+        return f"litert-{'attention' if params.refine else 'face'}-mesh"
     if name == "mediapipe":
         try:
             version = importlib.metadata.version("mediapipe")
@@ -430,10 +431,10 @@ def _resolve(params: LandmarkParams) -> str:
 
 
 @functools.cache
-def _litert_model() -> _litert_mesh.FaceMesh:
-    """The litert engine's two interpreters, loaded once (one thread each)."""
+def _litert_model(refine: bool) -> _litert_mesh.FaceMesh:
+    """The litert engine's interpreters, loaded once per mesh model (one thread each)."""
     try:
-        return _litert_mesh.FaceMesh(num_threads=1)
+        return _litert_mesh.FaceMesh(attention=refine, num_threads=1)
     except (ImportError, ValueError, RuntimeError) as e:
         raise LandmarkBackendMissingError(
             f"the litert landmark engine cannot load its runtime or models ({e}); "
@@ -498,7 +499,7 @@ def _static_runner(params: LandmarkParams) -> Callable[[NDArray[np.uint8]], _Fou
     """Meshes and detections of one image with the selected engine (detector every call)."""
     if _resolve(params) == "litert":
         return functools.partial(
-            _litert_model().faces,
+            _litert_model(params.refine).faces,
             min_detection=params.min_detection_confidence,
             min_presence=params.min_tracking_confidence,
             max_faces=params.max_faces,
@@ -522,7 +523,9 @@ class _MediapipeVideo:
 def _video_runner(params: LandmarkParams) -> _MediapipeVideo | _litert_mesh.VideoMesh:
     if _resolve(params) == "litert":
         return _litert_mesh.VideoMesh(
-            _litert_model(), params.min_detection_confidence, params.min_tracking_confidence
+            _litert_model(params.refine),
+            params.min_detection_confidence,
+            params.min_tracking_confidence,
         )
     return _MediapipeVideo(params)
 
