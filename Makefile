@@ -37,9 +37,12 @@ pip-check = out="$$($(BIN)/python -m pip check)"; \
 MP_WHEEL := mediapipe-0.10.14-cp312-cp312-manylinux_2_17_x86_64.manylinux2014_x86_64.whl
 MP_WHEEL_SHA256 := 9b1e72d754cd9e1b4b88d80ec9ead2f1cbe8424b7f883d3bda53341b982a9f8b
 LANDMARK_MODELS := $(VENV)/share/facedyn/models
+LANDMARK_MODEL_FILES := face_detection/face_detection_short_range.tflite \
+	face_landmark/face_landmark.tflite face_landmark/face_landmark_with_attention.tflite
 define litert-install
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks-litert.lock
-	@if [ ! -f $(LANDMARK_MODELS)/.mediapipe-0.10.14-3 ]; then \
+	@if ! ( cd $(LANDMARK_MODELS) 2>/dev/null && ls $(notdir $(LANDMARK_MODEL_FILES)) ) \
+			>/dev/null 2>&1; then \
 		tmp="$$(mktemp -d)" && trap 'rm -rf "$$tmp"' EXIT && \
 		$(BIN)/python -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
 			--platform manylinux_2_17_x86_64 -d "$$tmp" mediapipe==0.10.14 && \
@@ -49,10 +52,7 @@ define litert-install
 			[(d / n.rsplit("/", 1)[1]).write_bytes(z.read(n)) for n in sys.argv[3:]]; \
 			(d / "LICENSE.mediapipe").write_bytes(z.read("mediapipe-0.10.14.dist-info/LICENSE"))' \
 			"$$tmp/$(MP_WHEEL)" $(LANDMARK_MODELS) \
-			mediapipe/modules/face_detection/face_detection_short_range.tflite \
-			mediapipe/modules/face_landmark/face_landmark.tflite \
-			mediapipe/modules/face_landmark/face_landmark_with_attention.tflite && \
-		touch $(LANDMARK_MODELS)/.mediapipe-0.10.14-3 && \
+			$(addprefix mediapipe/modules/,$(LANDMARK_MODEL_FILES)) && \
 		echo "landmarks: models extracted into $(LANDMARK_MODELS)"; fi
 endef
 
@@ -63,7 +63,7 @@ $(BIN)/python:
 # Reinstall only when a lock or the project metadata change (idempotent second run).
 # The facial landmarks (facedyn.landmarks, Apache-2.0 models) come with the install: the
 # mediapipe 0.10.14 face mesh where its wheel exists (CPython <= 3.12), else the litert engine
-# (the same detector and the plain face mesh on ai-edge-litert, see litert-install above).
+# (the same models on ai-edge-litert, see litert-install above).
 PY_LT_313 := $(shell $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) -c "import sys; print(int(sys.version_info < (3, 13)))" 2>/dev/null)
 $(STAMP): requirements.lock requirements-landmarks.lock requirements-landmarks-litert.lock \
 		pyproject.toml | $(BIN)/python

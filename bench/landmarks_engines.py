@@ -184,7 +184,10 @@ def main() -> None:
         f"{platform.machine()}; mediapipe {md.version('mediapipe')}, "
         f"ai-edge-litert {md.version('ai-edge-litert')}. Reference: the mediapipe engine "
         "(attention mesh); r = Pearson correlation with it over frames where both found the face; "
-        "distances and openings in units of the reference's inter-ocular distance (IOD).",
+        "distances and openings in units of the reference's inter-ocular distance (IOD). "
+        "Times exclude decoding and the first frame; the first frame's time includes loading "
+        "the models on the first video only (they are kept per process after that). The "
+        "machine is shared, so times vary by ~20 % between runs.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
