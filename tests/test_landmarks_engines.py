@@ -9,6 +9,7 @@ import dataclasses
 import itertools
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +142,9 @@ def test_forcing_a_missing_litert_names_the_install_command(monkeypatch, tmp_pat
     img = np.zeros((64, 64, 3), np.uint8)
     with pytest.raises(LandmarkBackendMissingError, match="make landmarks-litert"):
         fl.detect_landmarks(img, p)
-    with pytest.raises(LandmarkBackendMissingError, match="face_detection_short_range"):
+    why = lm.missing()  # the runtime, or (when it is installed) the first model file
+    assert why is not None and ("ai-edge-litert" in why or "face_detection_short_range" in why)
+    with pytest.raises(LandmarkBackendMissingError, match=re.escape(why)):
         fl.LandmarkTracker(p).update(img)
     monkeypatch.setenv(fl.ENGINE_ENV, "litert")  # the variable forces it the same way
     with pytest.raises(LandmarkBackendMissingError, match="make landmarks-litert"):
