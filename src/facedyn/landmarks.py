@@ -34,9 +34,10 @@ time.
   are in ``bench/results/landmarks_engines.md``.
 
 ``"auto"`` takes mediapipe when it is installed with its models, else litert when the runtime
-and the model files are there. MediaPipe, its model files and ai-edge-litert are all
-Apache-2.0 (compatible with facedyn's MIT). :func:`available` says whether an engine is
-installed; the rest of facedyn works without one, and the geometry here
+and the model files are there. MediaPipe (its wheel's LICENSE covers the model files),
+ai-edge-litert and flatbuffers are all Apache-2.0 (compatible with facedyn's MIT); the
+numpy custom ops follow MediaPipe's Apache-2.0 reference kernels. :func:`available` says
+whether an engine is installed; the rest of facedyn works without one, and the geometry here
 (:func:`lower_face_polygon`, :func:`face_size`, the lip openings and
 :func:`piecewise_affine_map`) needs only numpy and scipy and works on any 68-point set.
 
