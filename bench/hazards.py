@@ -33,9 +33,11 @@ kept, usable, filled
     (over the tracked frames).
 lip r / clean r
     ``lip_correlation`` (bench/tracking.py) of the tracked lip opening with the landmark
-    detector's inner-lip opening, on the hazard clip and on the clean clip of the same source
-    frames (encoded the same way); needs the landmark detector. ``n/a``: the landmark detector
-    found no face on the tracker's reference frame (or no lip stand-ins).
+    detector's inner / outer lip opening, on the hazard clip and on the clean clip of the same
+    source frames (encoded the same way). For the cut videos: over the whole video, then the
+    mean over its shots of each shot's r; the clean r is that mean with every shot tracked as
+    its own clip (no cut). Needs the landmark detector. ``n/a``: the landmark
+    detector found no face on the tracker's reference frame (or no lip stand-ins).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from __future__ import annotations
 import argparse
 import collections
 import importlib.util
+import itertools
 import os
 import subprocess
 import sys
@@ -154,10 +157,21 @@ CASES: dict[str, tuple[Callable[[Path], hc.Hazard], tuple | None, str]] = {
         None,
         "anchor 0-50, 100-150 zoom 1.3, 200-250 shift (40,-24), 300-350 zoom + shift",
     ),
+    "cuts_anchor_long": (
+        lambda t: hc.cut_video(_long_pieces(), t / "cal.mp4"),
+        None,
+        "all of anchor (20 s) in 5 shots of 4 s: zoom 1.3, shift (40,-24), zoom 1.3 + shift "
+        "(-30, 20), zoom 0.85",
+    ),
     "cuts_grid": (
         lambda t: hc.cut_video(hc.grid_pieces(GRID), t / "cg.mp4"),
         None,
         "GRID s1: first 50 frames of 3 clips joined",
+    ),
+    "cuts_kitchen": (
+        lambda t: hc.Hazard(KITCHEN, "original", 502, 25.0, cuts=hc.KITCHEN_CUTS),
+        None,
+        "the shared kitchen video as it is (HEVC 1080x1920, two jump cuts)",
     ),
     "rotated": (
         lambda t: hc.rotated(
@@ -174,19 +188,80 @@ CASES: dict[str, tuple[Callable[[Path], hc.Hazard], tuple | None, str]] = {
 }
 
 
+def _long_pieces() -> list[hc.Piece]:
+    return [
+        hc.Piece(ANCHOR, 0, 100),
+        hc.Piece(ANCHOR, 100, 200, zoom=1.3),
+        hc.Piece(ANCHOR, 200, 300, shift=(40.0, -24.0)),
+        hc.Piece(ANCHOR, 300, 400, zoom=1.3, shift=(-30.0, 20.0)),
+        hc.Piece(ANCHOR, 400, 500, zoom=0.85),
+    ]
+
+
+#: The cut videos' shots, each tracked as its own clip for the "clean r" column.
+CUT_PIECES = {
+    "cuts_anchor": lambda: hc.anchor_pieces(ANCHOR),
+    "cuts_anchor_long": _long_pieces,
+    "cuts_grid": lambda: hc.grid_pieces(GRID),
+    "cuts_kitchen": lambda: [
+        hc.Piece(KITCHEN, a, b)
+        for a, b in zip((0, *hc.KITCHEN_CUTS), (*hc.KITCHEN_CUTS, 502), strict=True)
+    ],
+}
+
+
 # ------------------------------------------------------------------------------ scoring
 def _span(frames: tuple[int, ...]) -> str:
     return f"{len(frames)} ({frames[0]}-{frames[-1]})" if frames else "0"
 
 
 def _lip(tr: Tracks | None, path: Path) -> str:
+    """``inner / outer`` lip-opening correlation of the tracks with the landmarks."""
     if tr is None:
         return "-"
     try:
         r = lip_correlation(tr, path)
     except Exception as e:  # a score for a table: any failure is reported, not fatal
         return f"error ({type(e).__name__})"
-    return f"{r['r_inner']:.3f}" if r else "n/a"
+    return f"{r['r_inner']:.3f} / {r['r_outer']:.3f}" if r else "n/a"
+
+
+def _r(series: tuple[np.ndarray, ...]) -> tuple[float, float]:
+    ours, inner, outer = series
+    return float(np.corrcoef(ours, inner)[0, 1]), float(np.corrcoef(ours, outer)[0, 1])
+
+
+def _pieces_lip(pieces: list[hc.Piece], tmp: Path) -> str:
+    """The same correlations without the cuts: every piece its own clip, tracked on its own;
+    the mean over the pieces of each piece's correlation."""
+    rs = []
+    for k, pc in enumerate(pieces):
+        h = hc.cut_video([pc], tmp / f"piece{k}.mp4")
+        tr, _err = _track(h.path)
+        r = lip_correlation(tr, h.path, series=True) if tr is not None else {}
+        if not r:
+            return "n/a"
+        rs.append(_r(r["series"]))
+    inner, outer = np.mean(rs, axis=0)
+    return f"{inner:.3f} / {outer:.3f} (mean of {len(rs)} shots)"
+
+
+def _shots_lip(tr: Tracks | None, h: hc.Hazard) -> str:
+    """Over the whole cut video, and the mean over its shots of each shot's correlation (the
+    figure the clean r of a cut video compares with)."""
+    if tr is None:
+        return "-"
+    r = lip_correlation(tr, h.path, series=True)
+    if not r:
+        return "n/a"
+    bounds = (0, *h.cuts, h.n_frames)
+    rs = []
+    for a, b in itertools.pairwise(bounds):
+        sel = (r["frames"] >= a) & (r["frames"] < b)
+        if sel.sum() > 10:
+            rs.append(_r(tuple(x[sel] for x in r["series"])))
+    inner, outer = np.mean(rs, axis=0)
+    return f"{r['r_inner']:.3f} / {r['r_outer']:.3f}; shots {inner:.3f} / {outer:.3f}"
 
 
 def _track(path: Path, reference: Tracks | None = None) -> tuple[Tracks | None, str]:
@@ -249,6 +324,8 @@ def run(names: list[str], tmp: Path) -> None:
                 ctr, _ = _track(c.path)
                 cleans[src] = (ctr, _lip(ctr, c.path))
             clean_tr, clean_r = cleans[src]
+        elif name in CUT_PIECES:
+            clean_r = _pieces_lip(CUT_PIECES[name](), d)
         ref = clean_tr if name == "broken_start_ref" else None
         if name == "broken_start_ref" and ref is None:
             say(f"| {name} | the clean clip could not be tracked |" + " |" * 13)
@@ -257,7 +334,8 @@ def run(names: list[str], tmp: Path) -> None:
             say(score(name, h, clean_tr, "not tracked", clean_r, lip=clean_r))
         else:
             tr, err = _track(h.path, reference=ref)
-            say(score(name, h, tr, err, clean_r))
+            lip = _shots_lip(tr, h) if name in CUT_PIECES else None
+            say(score(name, h, tr, err, clean_r, lip=lip))
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 

@@ -232,7 +232,7 @@ LOWER_LIP = (56, 57, 58, 65, 66, 67)
 UPPER_LIP = (50, 51, 52, 61, 62, 63)
 
 
-def lip_correlation(tr: Tracks, frames_path) -> dict:
+def lip_correlation(tr: Tracks, frames_path, series: bool = False) -> dict:
     """Lip opening from the tracked points against the landmark detector's lip openings.
 
     The tracked points nearest (within 0.15 inter-ocular distances, on the reference frame)
@@ -241,7 +241,8 @@ def lip_correlation(tr: Tracks, frames_path) -> dict:
     vertical axis (the roll of the stabilisation removed). ``r_inner`` / ``r_outer``: its
     correlation with the landmarks' inner / outer lip opening over the tracked frames, every
     sample; ``r_measured``: over the frames where at least half of each lip's stand-ins were
-    measured (``measured_frames`` of them). Needs the landmark detector.
+    measured (``measured_frames`` of them). Needs the landmark detector. ``series=True`` also
+    returns the per-frame ``series``: (tracked, inner, outer) openings over those ``frames``.
     """
     from facedyn import landmarks as lmk
 
@@ -269,10 +270,11 @@ def lip_correlation(tr: Tracks, frames_path) -> dict:
         return {}
     raw = tr.raw_points()
     s = tr.stabilization
-    ours, inner, outer, meas = [], [], [], []
+    ours, inner, outer, meas, frames = [], [], [], [], []
     for t in range(tr.n_frames):
         if lms[t] is None or not tr.in_segment[t]:
             continue
+        frames.append(t)
         ang = float(np.arctan2(s[t, 1, 0], s[t, 0, 0])) if s is not None else 0.0
         c, sn = np.cos(-ang), np.sin(-ang)
         height = sn * raw[t, :, 0] + c * raw[t, :, 1]
@@ -291,7 +293,7 @@ def lip_correlation(tr: Tracks, frames_path) -> dict:
         "measured_frames": float(meas.mean()),
         "landmarks_inner_outer": float(np.corrcoef(inner, outer)[0, 1]),
         "standins": (int(lo.size), int(up.size)),
-    }
+    } | ({"series": (ours, inner, outer), "frames": np.asarray(frames)} if series else {})
 
 
 def bench_real() -> None:

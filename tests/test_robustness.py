@@ -497,3 +497,36 @@ def test_snakemake_dry_run_stops_with_the_message(tmp_path, change, table, words
         assert w in text, text[-2000:]
     assert "ConfigError" in text or "config" in text
     assert not (tmp_path / "results").exists() and not (tmp_path / "data").exists()
+
+
+def test_a_large_face_is_tracked_at_a_working_scale_and_returned_at_full_size(demo):
+    """A close-up (the demo face 2.5 times larger, ~550 px) is tracked in frames scaled down to
+    a ~360 px face; its tracks come back in full-frame px and follow the same points as the
+    tracks of the original-size clip."""
+    from facedyn.tracking import track
+
+    _, frames, _info, _ = demo
+    small = track(list(frames[:40]))
+    k = 2.5
+    big = [cv2.resize(f, None, fx=k, fy=k, interpolation=cv2.INTER_CUBIC) for f in frames[:40]]
+    large = track(big, reference=None)
+    assert small.stats["work_scale"] == 1.0
+    assert 0.5 < large.stats["work_scale"] < 0.8  # a ~360 px face
+    assert large.frame_size == (int(frames.shape[2] * k), int(frames.shape[1] * k))
+    assert large.reference_frame.shape == big[0].shape
+    # the same texture points: every large-clip point sits on the original clip's trajectory
+    # of its nearest reference point, scaled by k
+    ref_s, ref_l = small.reference_points * k, large.reference_points
+    d = np.linalg.norm(ref_l[:, None] - ref_s[None], axis=2)
+    near = d.argmin(axis=1)
+    close = d[np.arange(len(near)), near] < 3.0 * k  # within 3 px of the original size
+    assert close.mean() > 0.5
+    raw_s, raw_l = small.raw_points() * k, large.raw_points()
+    motion_s = raw_s[:, near[close]] - raw_s[:1, near[close]]
+    motion_l = raw_l[:, close] - raw_l[:1, close]
+    err = np.linalg.norm(motion_l - motion_s, axis=2)
+    assert np.nanmedian(err) < 0.5 * k
+    # and another clip of the close-up registers to it (the reference in full-frame px)
+    again = track(big[20:], reference=large)
+    assert again.stats["work_scale"] == pytest.approx(large.stats["work_scale"], rel=0.02)
+    assert np.isfinite(again.points).all() and again.valid.mean() > 0.9

@@ -223,10 +223,11 @@ def test_nothing_usable_says_so(affine_clip):
 
 def test_too_few_usable_points_names_the_failure(rng):
     _gs, frames = _occluded_clip(rng)
-    # a disk that hides most points for most of the clip
+    # a disk (a hand, not grey: grey fill is decoder garbage) that hides most points for most
+    # of the clip
     frames = [f.copy() for f in frames]
     for f in frames[5:]:
-        cv2.circle(f, (120, 90), 70, (128, 128, 128), -1)
+        cv2.circle(f, (120, 90), 70, (150, 110, 90), -1)
     with pytest.raises(TooFewPointsError, match=r"points of <frames> are usable") as exc:
         track(frames, dataclasses.replace(PARAMS, min_points=120, cut_fraction=0.05))
     assert "min_points=120" in str(exc.value)

@@ -20,7 +20,10 @@ What is added so that real recordings give full, registered trajectories:
 - **Defaults that scale with the face.** The LK window, the corner spacing and strength,
   the forward-backward threshold and the shift tolerance are set from the size of the
   detected face (``None`` in :class:`TrackingParams` means "from the face"), so a face 100 px
-  tall and one 340 px tall both get about ``max_points`` points.
+  tall and one 340 px tall both get about ``max_points`` points. A face larger than 360 px
+  (a close-up, a phone's portrait video, 4K) is tracked in frames scaled down to that size
+  (``stats["work_scale"]``; the resolved parameters are in those px) and returned in
+  full-frame px.
 - **Segments.** Tracking starts at the first frame where a face is found (grey or
   undecodable leading frames are skipped; frame indices stay those of the video, so the sound
   stays in sync). When most points fail at once (a jump cut or a zoom step), the reference
@@ -168,6 +171,12 @@ _FROZEN_RUN = 3
 #: false start: it is detected again on the face that is there.
 _RESTART_SECONDS = 1.0
 _RESTART_REFUSALS = 3
+#: A face larger than _WORK_FACE px (face-box side) is tracked in frames scaled down so that it
+#: is _WORK_FACE px: the automatic parameters were chosen on faces of 142-220 px and stop
+#: scaling between 300 and 480 px (their upper bounds), and a close-up, upscaled or 4K face
+#: has no texture at their scale (measured: a 963 px face, 35.8 % of samples filled at full
+#: size, 3.8 % at 320 px). Points, landmarks and the reference are returned in full-frame px.
+_WORK_FACE = 360.0
 
 
 @dataclass(frozen=True)
@@ -567,6 +576,19 @@ def _region_garbage(
     step = 0.5 * (dx.mean() + dy.mean())
     edge = 0.5 * (dx[:, _MB - 1 :: _MB].mean() + dy[_MB - 1 :: _MB, :].mean())
     return bool(step > 0.5 and edge > _BLOCKY_MAX * step)
+
+
+def _work_scale(face_size: float) -> float:
+    """Scale of the frames the tracker works on for a face of ``face_size`` px (<= 1)."""
+    return min(1.0, _WORK_FACE / face_size) if face_size > 0 else 1.0
+
+
+def _rescale(frame: NDArray[np.uint8], scale: float) -> NDArray[np.uint8]:
+    if scale == 1.0:
+        return frame
+    h, w = frame.shape[:2]
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
 
 
 def _points_box(
@@ -1187,24 +1209,33 @@ class _Tracker:
         self.restarts = 0
         self.refused = 0  # registrations refused in a row on frames with a face
         self.fps = float(fps)
+        self.scale = 1.0  # the frames are tracked scaled by this (see _WORK_FACE)
+        self.full_shape: tuple[int, int] | None = None
+        self.ref_frame_full: NDArray[np.uint8] | None = None
         if reference is not None:
             self._adopt_reference(reference)
 
     # ------------------------------------------------------------------ reference
     def _adopt_reference(self, ref: Tracks) -> None:
-        self.ref_frame = np.ascontiguousarray(ref.reference_frame)
+        # the reference is stored in full-frame px; its face size in its working px
+        ref_scale = float(ref.stats.get("work_scale", 1.0))
+        size = float(ref.stats.get("resolved", {}).get("face_size", 0.0)) / ref_scale or float(
+            np.ptp(np.asarray(ref.reference_points), axis=0).max() * 1.6
+        )
+        s = _work_scale(size) if self.p.mask == "auto" else 1.0
+        self.scale = s
+        self.ref_frame_full = np.ascontiguousarray(ref.reference_frame)
+        self.ref_frame = np.ascontiguousarray(_rescale(self.ref_frame_full, s))
         self.ref_gray = _gray(self.ref_frame)
-        self.ref_pts = np.asarray(ref.reference_points, np.float32)
+        self.ref_pts = (np.asarray(ref.reference_points, np.float64) * s).astype(np.float32)
         self.ids = np.asarray(ref.point_ids, np.int64)
-        self.polygon = np.asarray(ref.mask_polygon, np.float64)
+        self.polygon = np.asarray(ref.mask_polygon, np.float64) * s
         self.ref_lmk = (
             None
             if ref.reference_landmarks is None
-            else np.asarray(ref.reference_landmarks, np.float64)
+            else np.asarray(ref.reference_landmarks, np.float64) * s
         )
-        size = float(ref.stats.get("resolved", {}).get("face_size", 0.0)) or float(
-            np.ptp(self.ref_pts, axis=0).max() * 1.6
-        )
+        size *= s
         self.ref_size = size
         self.rp = resolve_params(self.p, size)
         self.hoods = _mesh.neighbourhoods(self.ref_pts)
@@ -1217,13 +1248,30 @@ class _Tracker:
             self._faces = {t: _find_face(frame, self.p, self.backend, self.lm_tracker)}
         return self._faces[t]
 
-    def _establish(self, t: int, frame: NDArray[np.uint8], gray: NDArray[np.uint8]) -> bool:
-        """Detect the point set on ``frame`` if a face (or the given mask) is there."""
+    def _establish(
+        self, t: int, frame: NDArray[np.uint8], gray: NDArray[np.uint8], full: NDArray[np.uint8]
+    ) -> bool:
+        """Detect the point set on ``frame`` if a face (or the given mask) is there
+        (``full``: the frame at full size, kept as the reference frame)."""
         face = None
         if self.p.mask == "auto" or self.backend is not None:
             face = self._face(t, frame)
             if face is None and self.p.mask == "auto":
                 return False
+            if face is not None and self.p.mask == "auto" and self.scale == 1.0:
+                s = _work_scale(face.size)
+                if s < 1.0:
+                    # a large face: from here on the frames are scaled down (_WORK_FACE)
+                    self.scale = s
+                    self._faces = {}
+                    if self.lm_tracker is not None:
+                        self.lm_tracker.reset()
+                    frame = _rescale(full, s)
+                    gray = _gray(frame)
+                    self.shape = gray.shape
+                    face = self._face(t, frame)
+                    if face is None:
+                        return False
         mask, polygon = _mask_from_face(face, gray.shape, self.p)
         if face is not None:
             region = face.box
@@ -1248,6 +1296,7 @@ class _Tracker:
                 self.best_detect = (int(pts.shape[0]), int(t), float(size))
             return False
         self.ref_frame = np.ascontiguousarray(frame)
+        self.ref_frame_full = np.ascontiguousarray(full)
         self.ref_gray = gray
         self.ref_pts = pts.astype(np.float32)
         self.ref_lmk = None if face is None else face.anchors
@@ -1374,7 +1423,11 @@ class _Tracker:
             self.repeats = 0
             self._untrusted_frame(t, "blank")
             return True
-        same = prev is not None and float(cv2.absdiff(prev, gray).mean()) < _FROZEN_DIFF
+        same = (
+            prev is not None
+            and prev.shape == gray.shape
+            and float(cv2.absdiff(prev, gray).mean()) < _FROZEN_DIFF
+        )
         self.repeats = self.repeats + 1 if same else 0
         if self.repeats + 1 >= _FROZEN_RUN:
             # the earlier repeats of this run were tracked: they leave the segment too
@@ -1395,15 +1448,19 @@ class _Tracker:
             self.lm_tracker.reset()
 
     def feed(self, t: int, frame: NDArray[np.uint8]) -> None:
-        gray = _gray(frame)
-        if self.shape is None:
-            self.shape = gray.shape
-        elif gray.shape != self.shape:
-            h, w = self.shape
+        full = frame
+        size = _gray(frame).shape if self.full_shape is None else frame.shape[:2]
+        if self.full_shape is None:
+            self.full_shape = size
+        elif size != self.full_shape:
+            h, w = self.full_shape
             raise TrackingError(
-                f"frame {t} of {self.source} is {gray.shape[1]}x{gray.shape[0]}, the first "
+                f"frame {t} of {self.source} is {size[1]}x{size[0]}, the first "
                 f"was {w}x{h}; the clip changes size: re-encode it at one size."
             )
+        frame = _rescale(frame, self.scale)
+        gray = _gray(frame)
+        self.shape = gray.shape
         self.pos.append(None)
         self.val.append(None)
         self.lmk.append(None)
@@ -1418,7 +1475,7 @@ class _Tracker:
             if self.lm_tracker is not None:
                 self.lm_tracker.reset()
         if self.ref_pts is None:
-            self._establish(t, frame, gray)
+            self._establish(t, frame, gray, full)
             return
         if self.seg is None:
             # searching: every frame at first, then with a growing pause (at most 8 frames)
@@ -1447,7 +1504,10 @@ class _Tracker:
                 # replaced by one detected on this face; what it tracked is dropped.
                 self._restart_point_set()
                 self.events.append({"frame": int(t), "event": "restarted"})
-                self._establish(t, frame, gray)
+                self.scale, self._faces = 1.0, {}
+                gray = _gray(full)
+                self.shape = gray.shape
+                self._establish(t, full, gray, full)
                 return
             self.misses += 1
             self.next_try = t + min(8, 2 ** max(0, self.misses - 4))
@@ -1891,13 +1951,14 @@ def _assemble(
     eng: _Tracker, n_frames: int, rate: float, elapsed: float, params: TrackingParams, source
 ) -> Tracks:
     l = eng.ref_pts.shape[0]
+    back = 1.0 / eng.scale  # working px -> full-frame px
     points = np.full((n_frames, l, 2), np.nan, np.float32)
     valid = np.zeros((n_frames, l), bool)
     inside = np.zeros(n_frames, bool)
     for a, b in eng.segments:
         inside[a:b] = True
     for t in np.flatnonzero(inside):
-        points[t] = eng.pos[t]
+        points[t] = eng.pos[t] * back
         valid[t] = eng.val[t]
     lmk = None
     if eng.backend is not None:
@@ -1906,26 +1967,28 @@ def _assemble(
             lmk = np.full((n_frames, n_lm, 2), np.nan, np.float32)
             for t, x in enumerate(eng.lmk):
                 if x is not None:
-                    lmk[t] = x
+                    lmk[t] = x * back
+    ref_pts = eng.ref_pts.astype(np.float64) * back
     stabilization = None
     if params.stabilize == "similarity":
-        stabilization = _stabilize(eng.ref_pts.astype(np.float64), points, valid, inside)
+        stabilization = _stabilize(ref_pts, points, valid, inside)
         for t in np.flatnonzero(inside):
             points[t] = _lk.apply(_lk.invert(stabilization[t]), points[t])
+    h, w = eng.full_shape
     tr = Tracks(
         points=points,
         valid=valid,
         segments=np.asarray(eng.segments, np.int64).reshape(-1, 2),
         fps=rate,
-        frame_size=(int(eng.shape[1]), int(eng.shape[0])),
-        reference_frame=eng.ref_frame,
-        reference_points=eng.ref_pts.astype(np.float64),
+        frame_size=(int(w), int(h)),
+        reference_frame=eng.ref_frame_full,
+        reference_points=ref_pts,
         point_ids=eng.ids,
-        fb_error=eng.fb_max.astype(np.float32),
-        mask_polygon=eng.polygon,
+        fb_error=(eng.fb_max * back).astype(np.float32),
+        mask_polygon=eng.polygon * back,
         stabilization=stabilization,
         landmarks=lmk,
-        reference_landmarks=eng.ref_lmk,
+        reference_landmarks=None if eng.ref_lmk is None else eng.ref_lmk * back,
     )
     fill = tr.fill_fraction
     usable = fill <= params.max_fill_fraction
@@ -1934,6 +1997,7 @@ def _assemble(
         "source": source,
         "params": dataclasses.asdict(params),
         "resolved": {k: float(v) for k, v in eng.rp.items()},
+        "work_scale": float(eng.scale),
         "landmarks": None if eng.backend is None else eng.backend.engine(),
         "n_frames": int(n_frames),
         "n_detected": int(eng.n_detected),
