@@ -264,6 +264,7 @@ def fresh_backend_cache():
 
 def test_missing_backend_names_the_install_command(monkeypatch, tmp_path, fresh_backend_cache):
     monkeypatch.setattr(fl, "_mediapipe_root", lambda: None)
+    monkeypatch.setenv("FACEDYN_LANDMARKS_ENGINE", "mediapipe")  # litert may be installed
     assert fl.available() is False
     img = np.zeros((64, 64, 3), np.uint8)
     with pytest.raises(LandmarkBackendMissingError, match="make landmarks-install"):
@@ -281,9 +282,9 @@ def test_missing_backend_names_the_install_command(monkeypatch, tmp_path, fresh_
 # ------------------------------------------------------------------------ the detector
 @pytest.fixture(scope="module")
 def backend():
-    pytest.importorskip("mediapipe", reason="optional landmark backend: make landmarks-install")
+    # whichever engine is installed (mediapipe on CPython <= 3.12, litert on 3.13 and later)
     if not fl.available():
-        pytest.skip("mediapipe is installed without its face-mesh models")
+        pytest.skip(f"no facial-landmark engine is installed: {fl.install_hint()}")
     return fl
 
 
