@@ -152,11 +152,13 @@ def test_tracking_resumes_when_the_face_returns(grid_clip, grid_clean, tmp_path,
         h = frozen(grid_clip, tmp_path / "f.mp4", 30, 15, clip_length=75)
     tr = track(h.path)
     back = h.returns[0]
-    assert not tr.in_segment[31:back].any()  # the stalled or black stretch is untracked
+    # the black stretch is untracked; a frozen one once the encoder stops refining it
+    # (within 4 frames)
+    assert not tr.in_segment[30 if what == "black" else 34 : back].any()
     resumed = int(np.flatnonzero(tr.in_segment[back:])[0])
     assert resumed <= round(0.5 * tr.fps)
     assert tr.stats["n_usable"] >= 180 and tr.stats["filled_fraction"] <= 0.10
-    assert tr.stats["untracked_frames"] >= 14
+    assert tr.stats["untracked_frames"] >= (15 if what == "black" else 10)
     # no worse than the clean clip on the same frames
     check_lips(lip_r(tr, h.path), grid_clean[1](tr) - 0.05)
 

@@ -155,10 +155,12 @@ _SPACING_MIN = 2.0
 #:   fill, ratio 2.7. Where the region has no colour at all (black-and-white video) only
 #:   exact fill counts (128 +- 2, deviation below 0.5), so grey skin is not taken for fill;
 #: - *frozen*: the picture repeats (mean absolute difference to the frame before below
-#:   _FROZEN_DIFF grey levels: an encoder refines a repeated picture over a few frames, by
-#:   0.13 to 0.01 grey levels) for _FROZEN_RUN frames or more: every repeat is untracked (a
-#:   single repeated frame, as frame-rate conversion makes, is kept). On 4157 consecutive
-#:   frame pairs of 43 real recordings, 6 differ by less than 0.2 and only once two in a row.
+#:   _FROZEN_DIFF grey levels) for _FROZEN_RUN frames or more: every repeat from there is
+#:   untracked (a single repeated frame, as frame-rate conversion makes, is kept). An encoder
+#:   refines a repeated picture over its first few repeats (by 0.13 to 0.03 grey levels), so
+#:   a frozen stretch is recognised within about 4 frames. Of 4157 consecutive frame pairs of
+#:   43 real recordings, 1 differs by less than 0.1; of the demo clip's 599 (a slow face
+#:   without camera noise), 2 by less than 0.05, never two in a row.
 _BLANK_STD = 4.0
 _GREY_TOL = 12.0
 _GREY_STD = 3.0
@@ -166,7 +168,7 @@ _GREY_CHROMA = 3.0
 _GREY_MAX = 0.03
 _BLOCKY_MAX = 3.0
 _MB = 16
-_FROZEN_DIFF = 0.2
+_FROZEN_DIFF = 0.05
 _FROZEN_RUN = 3
 #: Without a dataset reference, a point set that was tracked for less than _RESTART_SECONDS
 #: and then refuses to register into a face found on _RESTART_REFUSALS frames in a row was a
