@@ -22,6 +22,9 @@ def test_interrupted_run_resumes_to_the_same_outputs(reference_run, wf, tmp_path
         text=True,
         env=wf.env(),
         start_new_session=True,  # its own process group: SIGINT reaches the running job too
+        # a test run started in the background (`make test &`, nohup, some CI runners)
+        # inherits SIGINT ignored, and so would Snakemake: give it the default back
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     log = tmp_path / rule_log
     deadline = time.monotonic() + 600
