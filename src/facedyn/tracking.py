@@ -1207,7 +1207,7 @@ class _Tracker:
         # frames without a trustworthy face (see _BLANK_STD ...): counts by reason, the run
         # of exact repeats ending at the current frame, and whether the last frame was one
         self.untrusted = {"blank": 0, "garbage": 0, "frozen": 0}
-        self.prev_full: NDArray[np.uint8] | None = None
+        self.prev_gray: NDArray[np.uint8] | None = None
         self.repeats = 0
         self.last_untrusted = -2  # the last frame without a trustworthy face
         self.restarts = 0
@@ -1421,7 +1421,7 @@ class _Tracker:
 
     def _picture_untrusted(self, t: int, gray: NDArray[np.uint8]) -> bool:
         """Whole-picture checks of frame ``t``: blank, or frozen (see _FROZEN_RUN)."""
-        prev, self.prev_full = self.prev_full, gray
+        prev, self.prev_gray = self.prev_gray, gray
         assert self.thumb is not None
         if float(self.thumb.std()) < _BLANK_STD:
             self.repeats = 0
@@ -1453,7 +1453,7 @@ class _Tracker:
 
     def feed(self, t: int, frame: NDArray[np.uint8]) -> None:
         full = frame
-        size = _gray(frame).shape if self.full_shape is None else frame.shape[:2]
+        size = tuple(np.shape(frame)[:2])  # (H, W); the frame is checked by _gray below
         if self.full_shape is None:
             self.full_shape = size
         elif size != self.full_shape:
