@@ -1,6 +1,6 @@
 """Where a workflow run's time goes: Snakemake's per-job benchmarks summed per rule.
 
-Every rule writes ``benchmarks/.../<rule>.tsv`` (wall seconds, CPU seconds, peak memory).
+Every job writes a ``benchmarks/.../*.tsv`` (wall seconds, CPU seconds, peak memory).
 This sums them per rule for one config's datasets and their clips and prints a Markdown table
 (wall time is per job; on 2 cores two jobs run side by side, so the run's wall time is about
 half the sum when the machine is otherwise idle).
@@ -18,14 +18,18 @@ import yaml
 
 
 def rule_of(path: Path) -> str:
-    """The rule a benchmark file belongs to: its name, or its folder's for per-clip figures
-    (``benchmarks/{dataset}/speech_figure/{clip}.tsv``)."""
-    return path.parent.name if path.parent.name == "speech_figure" else path.stem
+    """The rule (family) a benchmark file belongs to: the stage of a batch rule
+    (``benchmarks/{dataset}/{stage}/batch{b}.tsv``, one job per batch of clips), the folder
+    of the per-clip layout before the batches (``benchmarks/{dataset}/speech_figure/{clip}.tsv``),
+    else the file's name (``benchmarks/{dataset}/fit.tsv``, ``.../clips/{clip}/track.tsv``)."""
+    if path.stem.startswith("batch") or path.parent.name == "speech_figure":
+        return path.parent.name
+    return path.stem
 
 
 def collect(config: Path, root: Path) -> pd.DataFrame:
     """Every benchmark file of the config's datasets (a ``datasets:`` list, else ``dataset``),
-    their clips' tracking (``benchmarks/{dataset}/clips/{clip}/``) and the summary included."""
+    their clips and batches, and the summary included."""
     cfg = yaml.safe_load(config.read_text())
     names = [d["name"] for d in cfg.get("datasets") or []] or [cfg["dataset"]]
     if cfg.get("datasets"):

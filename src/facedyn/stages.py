@@ -10,7 +10,7 @@ import dataclasses
 import json
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,17 @@ def run_logged(log: PathLike, fn, *args: Any, **kwargs: Any) -> Any:
         except BaseException:
             traceback.print_exc(file=sys.stderr)
             raise
+
+
+def for_each_clip(
+    fn: Callable[[Any], Any], items: Sequence[Any], what: str, name: Callable[[Any], Any]
+) -> None:
+    """``fn(item)`` for each item of one batch job, one log line each (``what``, the
+    position in the batch, ``name(item)``: the file the call writes): a job of the workflow
+    does a batch of clips, as its start-up costs more than one short clip."""
+    for i, item in enumerate(items, start=1):
+        log.info("%s %d/%d: %s", what, i, len(items), name(item))
+        fn(item)
 
 
 def write_json(path: PathLike, data: Mapping[str, Any]) -> None:
@@ -626,19 +637,88 @@ def evaluate_clip(
     start, both scored on the frames after the observed window (TSV, columns ``protocol``,
     ``method`` and the metrics).
     """
-    from facedyn._evaluation_io import test_part, training_points, training_set
-    from facedyn.protocol import evaluate_split
+    from facedyn._evaluation_io import training_points, training_set
     from facedyn.synthesis import load_face_model
-    from facedyn.tracking import load_tracks
-    from facedyn.truth import compare_to_truth
 
-    ep = _as_evaluate_params(params)
     model = load_face_model(model_path)
     if baselines is not None and model.metadata.get("train_sequences"):
         train = training_points(train_tracks, model)  # no speech needed: baselines are fitted
     else:
         clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
         train = training_set(clips, model)
+    fitted = load_baselines(baselines) if baselines is not None else None
+    return _evaluate_loaded(
+        model,
+        train,
+        fitted,
+        test_tracks,
+        test_sound,
+        out_tsv,
+        out_json,
+        out_npz,
+        split=split,
+        params=params,
+        seed=seed,
+        out_units=out_units,
+        video=video,
+        truth=truth,
+        out_observed_tsv=out_observed_tsv,
+        calibrated=calibrated,
+    )
+
+
+def evaluate_clips(
+    model_path: PathLike,
+    train_tracks: list[PathLike],
+    baselines: PathLike,
+    clips: list[Mapping[str, Any]],
+    **kwargs: Any,
+) -> None:
+    """:func:`evaluate_clip` on several test clips (one workflow job): the model, its
+    training sequences and the baselines are read once. Each entry of ``clips`` holds one
+    clip's ``test_tracks``, ``test_sound``, ``out_tsv``, ``out_json``, ``out_npz`` and its
+    optional keywords (``video``, ``truth``, ``out_units``, ``out_observed_tsv``); ``kwargs``
+    are shared (``split``, ``params``, ``seed``, ``calibrated``)."""
+    from facedyn._evaluation_io import training_points
+    from facedyn.synthesis import load_face_model
+
+    model = load_face_model(model_path)
+    train = training_points(train_tracks, model)
+    fitted = load_baselines(baselines)
+    for_each_clip(
+        lambda c: _evaluate_loaded(model, train, fitted, **c, **kwargs),
+        clips,
+        "evaluate",
+        lambda c: c["out_tsv"],
+    )
+
+
+def _evaluate_loaded(
+    model,
+    train,
+    fitted,
+    test_tracks: PathLike,
+    test_sound: PathLike,
+    out_tsv: PathLike,
+    out_json: PathLike,
+    out_npz: PathLike,
+    *,
+    split: Mapping[str, Any],
+    params: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    out_units: PathLike | None = None,
+    video: PathLike | None = None,
+    truth: PathLike | None = None,
+    out_observed_tsv: PathLike | None = None,
+    calibrated: bool = True,
+):
+    """:func:`evaluate_clip` once the model, its training set and the baselines are read."""
+    from facedyn._evaluation_io import test_part
+    from facedyn.protocol import evaluate_split
+    from facedyn.tracking import load_tracks
+    from facedyn.truth import compare_to_truth
+
+    ep = _as_evaluate_params(params)
     test_tr = load_tracks(test_tracks)
     part, (a, b), source = test_part(
         model,
@@ -649,7 +729,6 @@ def evaluate_clip(
         block_seconds=ep.block_seconds,
         landmarks=ep.landmarks,
     )
-    fitted = load_baselines(baselines) if baselines is not None else None
     ev = evaluate_split(model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated)
     meta = dict(ev.meta)
     meta["test_frames"] = [int(a), int(b)]
@@ -770,7 +849,6 @@ def error_figures(
     evaluation: PathLike,
     metrics_json: PathLike,
     metrics_tsv: PathLike,
-    tracks: PathLike,
     video: PathLike,
     *,
     field: PathLike,

@@ -43,8 +43,8 @@ def test_each_dataset_has_its_own_settings_model_and_sweep(two_dataset_run):
     assert (work / f"results/{A}/sweep/summary.tsv").is_file()
     # spk_b's `sweep: {n_det: []}` switched its sweep off
     assert not (work / f"results/{B}/sweep").exists()
-    assert (work / f"logs/{B}/clips/demo/track.log").is_file()
-    assert (work / f"benchmarks/{B}/clips/demo/track.tsv").is_file()
+    assert (work / f"logs/{B}/track/batch0.log").is_file()
+    assert (work / f"benchmarks/{B}/track/batch0.tsv").is_file()
 
 
 def test_summary_gathers_both_datasets_with_intervals_over_them(two_dataset_run):
@@ -90,7 +90,10 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
     out = _dry_run(tmp_path, second_clip, lambda cfg: None)
     assert out.returncode == 0, out.stderr[-3000:]
     counts = dict(re.findall(r"^(\w+)\s+(\d+)$", out.stdout + out.stderr, re.M))
-    assert counts["track"] == counts["fit"] == counts["metrics_summary"] == "2"
+    # one tracking job per dataset (one clip each: the reference alone), named per dataset
+    track = [k for k in counts if k.startswith("track_")]
+    assert sorted(track) == ["track_spk_a_0", "track_spk_b_0"], counts
+    assert counts["fit"] == counts["metrics_summary"] == "2"
     assert counts["sweep_point"] == "2" and counts["sweep_summary"] == "1"  # spk_a only
     assert counts["datasets_summary"] == "1"
 
@@ -114,8 +117,12 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
             lambda cfg: cfg["datasets"][1].update(name="summary"),
             r"the dataset name 'summary' is reserved",
         ),
+        (  # the batch rules are named track_spk_a_0 ...: '.' cannot be told from '_'
+            lambda cfg: cfg["datasets"][1].update(name="spk.a"),
+            r"dataset names spk_a, spk\.a differ only in '\.' or '-'",
+        ),
     ],
-    ids=["override-typo", "override-range", "repeat", "reserved"],
+    ids=["override-typo", "override-range", "repeat", "reserved", "rule-name-clash"],
 )
 def test_bad_dataset_entry_stops_before_any_job(tmp_path, second_clip, edit, message):
     """What only the merged dataset config shows (the entries' own keys: tests/test_config.py)."""

@@ -11,7 +11,7 @@ import time
 import pytest
 
 
-@pytest.mark.parametrize("rule_log", ["logs/tiny/test/demo/render.log"], ids=["render"])
+@pytest.mark.parametrize("rule_log", ["logs/tiny/render/batch0.log"], ids=["render"])
 def test_interrupted_run_resumes_to_the_same_outputs(reference_run, wf, tmp_path, rule_log):
     ref, _ = reference_run
     config = wf.write_tiny_config(tmp_path)

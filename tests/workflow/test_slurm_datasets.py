@@ -5,8 +5,8 @@ two demo clips, both with a clip called ``demo``; spk_a with a 2-point sweep, sp
 own orders) builds both datasets' tracks, models, baselines, evaluations and metrics, spk_a's
 sweep and the summary across datasets with ``--cores 2``. The same config then runs in
 another folder through ``snakemake-executor-plugin-slurm`` on a one-node SLURM that the test
-brings up (tests/workflow/slurm_harness.py): every job (demo clip, tracking, fits, sweep
-points, summaries) is one sbatch job, the datasets' jobs side by side. Skips with the
+brings up (tests/workflow/slurm_harness.py): every job but the small localrules (demo clip,
+tracking, fits, sweep points) is one sbatch job, the datasets' jobs side by side. Skips with the
 harness's reason where SLURM cannot come up (not root, no apt-get).
 """
 
@@ -46,8 +46,21 @@ def env_with_venv(env: dict) -> dict:
     return dict(env, PATH=f"{bindir}:{env.get('PATH', '')}")
 
 
+#: The workflow's localrules (workflow/rules/common.smk): small jobs on the head node.
+LOCAL_RULES = {
+    "all",
+    "summary_tables",
+    "innovations_figure",
+    "metrics_summary",
+    "evaluation_figures",
+    "sweep_summary",
+    "datasets_summary",
+}
+
+
 def planned_jobs(work: Path, config: Path, env: dict) -> int:
-    """Jobs a run of the targets will start, from Snakemake's dry run."""
+    """Jobs a run of the targets will submit to SLURM, from Snakemake's dry run (its
+    localrules run on the head node)."""
     res = run_snakemake(
         [*base_args(work, config), "--dry-run", "--quiet", "rules", "--", *TWO_DATASET_TARGETS],
         work,
@@ -55,7 +68,9 @@ def planned_jobs(work: Path, config: Path, env: dict) -> int:
         timeout_s=120,
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    return int(re.search(r"^total\s+(\d+)$", res.stdout + res.stderr, re.M).group(1))
+    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", res.stdout + res.stderr, re.M))
+    assert "total" in counts, res.stdout[-3000:]
+    return sum(int(n) for rule, n in counts.items() if rule not in LOCAL_RULES | {"total"})
 
 
 def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
@@ -92,7 +107,8 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     slurm_logs = list(root.rglob("*.log"))
     assert len(slurm_logs) == n_jobs
     rules = {part for p in slurm_logs for part in p.relative_to(root).parts if part[:5] == "rule_"}
-    assert rules >= {"rule_track", "rule_fit", "rule_sweep_point", "rule_datasets_summary"}
+    assert {"rule_fit", "rule_sweep_point"} <= rules  # the small rules run on the head node
+    assert any(r.startswith("rule_track_") for r in rules), rules
     assert not cluster.remaining_pids()
 
     # identical per-dataset results and one summary: every array, table and figure

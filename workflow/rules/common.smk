@@ -8,35 +8,64 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import jsonschema
 import pandas as pd
+import yaml
 from snakemake.exceptions import WorkflowError
-from snakemake.utils import validate
 
 # The package, through the interpreter Snakemake runs under (no PATH set-up needed).
 FACEDYN = f"{shlex.quote(sys.executable)} -m facedyn"
+# workflow/rules/ as a source (a local folder, or remote when used as a Snakemake module)
+RULES_DIR = workflow.current_basedir
+_VALIDATORS = {}
+
+
+def _defaults_filled(cls):
+    """``cls`` that also writes each property's schema default into the data it checks."""
+    check = cls.VALIDATORS["properties"]
+
+    def properties(validator, props, instance, schema):
+        if isinstance(instance, dict):
+            for key, sub in props.items():
+                if "default" in sub:
+                    instance.setdefault(key, copy.deepcopy(sub["default"]))
+        yield from check(validator, props, instance, schema)
+
+    return jsonschema.validators.extend(cls, {"properties": properties})
+
+
+def validator(name):
+    """The validator of ``workflow/schemas/{name}``, read and built once per parse."""
+    if name not in _VALIDATORS:
+        with workflow.sourcecache.open(RULES_DIR.join(f"../schemas/{name}")) as fh:
+            schema = yaml.safe_load(fh)
+        _VALIDATORS[name] = _defaults_filled(jsonschema.Draft202012Validator)(schema)
+    return _VALIDATORS[name]
+
+
+def schema_error(err, where):
+    """One message for a failed check: the key as a.b.c, the unknown keys by name."""
+    key = ".".join(str(p) for p in err.absolute_path)
+    if err.validator == "additionalProperties":
+        known = err.schema.get("properties", {})
+        extra = [f"{key}.{k}" if key else k for k in err.instance if k not in known]
+        return (
+            f"{where}: unknown key {', '.join(extra)}; allowed here: "
+            f"{', '.join(sorted(known))} (config/README.md lists every key)."
+        )
+    return f"{where}: key '{key or '(top level)'}': {err.message}."
 
 
 def validated(data, schema, where):
     """Validate (defaults filled in place); an unknown or bad key is named as a.b.c."""
-    try:
-        validate(data, schema, set_default=True)
-    except WorkflowError as exc:
-        err = exc.__context__  # the jsonschema ValidationError snakemake caught
-        if not hasattr(err, "absolute_path"):
-            raise
-        key = ".".join(str(p) for p in err.absolute_path)
-        if err.validator == "additionalProperties":
-            known = err.schema.get("properties", {})
-            extra = [f"{key}.{k}" if key else k for k in err.instance if k not in known]
-            raise WorkflowError(
-                f"{where}: unknown key {', '.join(extra)}; allowed here: "
-                f"{', '.join(sorted(known))} (config/README.md lists every key)."
-            ) from None
-        raise WorkflowError(f"{where}: key '{key or '(top level)'}': {err.message}.") from None
+    err = jsonschema.exceptions.best_match(validator(schema).iter_errors(data))
+    if err is not None:
+        raise WorkflowError(schema_error(err, where))
 
 
 def read_clips(path, root, where="config"):
-    """The clip table (TSV) indexed by clip id; relative paths resolved against ``root``."""
+    """The clip table (TSV) indexed by clip id; relative paths resolved against ``root``.
+    Checked as one table: every bad row is named in one message."""
     if not Path(path).is_file():
         raise WorkflowError(
             f"{where}: clip table {path} not found: write it (tab-separated, columns clip, "
@@ -55,9 +84,16 @@ def read_clips(path, root, where="config"):
         raise WorkflowError(
             f"clip table {path} (the config's clips:): duplicate clip id(s) {', '.join(duplicated)}."
         )
+    rows = validator("clips.schema.yaml")
+    bad = []
     for line, row in enumerate(table.to_dict(orient="records"), start=2):
         given = {k: v for k, v in row.items() if v != "" or k in ("clip", "video")}
-        validated(given, "../schemas/clips.schema.yaml", f"clip table {path}, line {line}")
+        err = jsonschema.exceptions.best_match(rows.iter_errors(given))
+        if err is not None:
+            bad.append(schema_error(err, f"clip table {path}, line {line}"))
+    if bad:
+        more = f" (and {len(bad) - 5} more rows)" if len(bad) > 5 else ""
+        raise WorkflowError(" ".join(bad[:5]) + more)
     for col in ("audio", "role", "truth"):
         if col not in table.columns:
             table[col] = ""
@@ -72,7 +108,7 @@ def read_clips(path, root, where="config"):
 # The config files Snakemake read (config/config.yaml first, then each --configfile on top),
 # named in every message about the config.
 CONFIG_WHERE = "config (" + (", ".join(map(str, workflow.configfiles)) or "no file") + ")"
-validated(config, "../schemas/config.schema.yaml", CONFIG_WHERE)
+validated(config, "config.schema.yaml", CONFIG_WHERE)
 
 #: Sections a dataset of ``datasets:`` may override (the rest is shared by the whole run).
 DATASET_SECTIONS = ("split", "tracking", "audio", "model", "synthesis", "evaluate", "sweep")
@@ -96,7 +132,7 @@ def dataset_config(entry, where):
     own = {k: v for k, v in config.items() if k != "datasets"}
     own.update(dataset=entry["name"], clips=entry["clips"], clips_root=entry.get("clips_root"))
     own = merged(own, {k: entry[k] for k in DATASET_SECTIONS if entry.get(k)})
-    validated(own, "../schemas/config.schema.yaml", where)
+    validated(own, "config.schema.yaml", where)
     return own
 
 
@@ -138,8 +174,13 @@ def load_dataset(cfg, where):
         for f in features
         for (nd, ns, u) in points
     ]
+    others = [c for c in clips.index if c != reference]
+    jobs = config["jobs"]
     return SimpleNamespace(
         name=cfg["dataset"],
+        # the reference alone first (the other clips reuse its point set), then batches
+        track_batches=[[reference], *batched(others, jobs["track_clips"])],
+        test_batches=batched(test, jobs["test_clips"]),
         config=cfg,
         clips=clips,
         reference=reference,
@@ -148,6 +189,18 @@ def load_dataset(cfg, where):
         split=split,
         sweep_grid=grid,
     )
+
+
+def batched(items, size):
+    """``items`` in consecutive lists of at most ``size``: the clips of one job each."""
+    items = list(items)
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def batch_rule(stage, d, b):
+    """The name of the rule of ``stage`` doing batch ``b`` of dataset ``d`` (one rule per
+    batch: Snakemake rules name their outputs, and a batch's outputs are its clips' files)."""
+    return f"{stage}_{d.rule_stem}_{b}"
 
 
 def load_datasets():
@@ -182,6 +235,13 @@ def load_datasets():
                 "own name (it is the results/{name}/ folder)."
             )
         out[name] = load_dataset(dataset_config(entry, where), where)
+        out[name].rule_stem = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    stems = [d.rule_stem for d in out.values()]
+    if len(set(stems)) < len(stems):
+        raise WorkflowError(
+            f"{CONFIG_WHERE}: dataset names {', '.join(out)} differ only in '.' or '-', "
+            "which rule names cannot hold; rename one."
+        )
     return out
 
 
@@ -191,12 +251,25 @@ MULTI = bool(config["datasets"])
 ALL_CLIPS = sorted({c for d in DATASETS.values() for c in d.clips.index})
 
 
+# Each wildcard constrained once, by pattern (the schemas' patterns for names).
 wildcard_constraints:
-    clip="|".join(re.escape(c) for c in ALL_CLIPS),
-    dataset="|".join(re.escape(d) for d in DATASETS),
-    nd=r"\d+",
-    ns=r"\d+",
+    dataset=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    features=r"periodogram|logmel|mfcc",
+    nd=r"\d+|auto",
+    ns=r"\d+|auto",
     u=r"\d+",
+
+
+# Rules of a few seconds that read and write small files: on the head node under SLURM.
+localrules:
+    all,
+    summary_tables,
+    innovations_figure,
+    metrics_summary,
+    evaluation_figures,
+    sweep_summary,
+    datasets_summary,
 
 
 def ds(wildcards):
@@ -263,30 +336,6 @@ def sound_of(dataset, clip):
     return row["audio"] if row["audio"] else row["video"]
 
 
-def clip_video(wildcards):
-    return ds(wildcards).clips.loc[wildcards.clip, "video"]
-
-
-def clip_sound(wildcards):
-    return sound_of(wildcards.dataset, wildcards.clip)
-
-
-def reference_tracks(wildcards):
-    """Clips after the first share the first clip's point set (registration across clips)."""
-    ref = ds(wildcards).reference
-    if wildcards.clip == ref:
-        return []
-    return clip_tracks(wildcards.dataset, ref)
-
-
-def clip_truth(wildcards):
-    return ds(wildcards).clips.loc[wildcards.clip, "truth"] or []
-
-
-def clip_role(wildcards):
-    return "train" if wildcards.clip in ds(wildcards).train else "test"
-
-
 def train_inputs(wildcards):
     d = ds(wildcards)
     return {
@@ -337,7 +386,7 @@ def dataset_outputs(d):
             dataset=d.name,
             clip=d.clips.index,
         ),
-        *expand("results/{dataset}/figures/speech/{clip}.png", dataset=d.name, clip=d.clips.index),
+        *for_tests("results/{dataset}/figures/speech/{clip}.png"),
         f"results/{d.name}/tables/model.html",
         f"results/{d.name}/tables/tracks.html",
         f"results/{d.name}/figures/innovations.png",

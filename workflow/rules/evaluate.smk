@@ -28,89 +28,107 @@ rule baselines:
         "../scripts/baselines.py"
 
 
-rule evaluate:
-    input:
-        unpack(train_inputs),
-        model=rules.fit.output.model,
-        baselines=rules.baselines.output.baselines,
-        test_tracks=rules.track.output.tracks,
-        test_sound=clip_sound,
-        video=clip_video,
-        truth=clip_truth,
-    output:
-        tsv=report(
-            "results/{dataset}/test/{clip}/metrics.tsv",
-            caption="../report/metrics.rst",
-            category="5. Evaluation",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "table": "metrics"},
-        ),
-        json="results/{dataset}/test/{clip}/metrics.json",
-        npz="results/{dataset}/test/{clip}/evaluation.npz",
-        units="results/{dataset}/test/{clip}/units.tsv",
-        observed="results/{dataset}/test/{clip}/observed.tsv",
-    params:
-        split=setting("split"),
-        evaluate=setting("evaluate"),
-        seed=setting("synthesis", "seed"),
-        calibrated=setting("synthesis", "calibrated"),
-    resources:
-        mem_mb=lambda wildcards, attempt: 3000 * attempt,
-        runtime=30,
-    threads: 1
-    log:
-        "logs/{dataset}/test/{clip}/evaluate.log",
-    benchmark:
-        "benchmarks/{dataset}/test/{clip}/evaluate.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/evaluate.py"
+for d in DATASETS.values():
+    for b, batch in enumerate(d.test_batches):
 
+        rule:
+            name:
+                batch_rule("evaluate", d, b)
+            input:
+                train_tracks=[clip_tracks(d.name, c) for c in d.train],
+                model=f"results/{d.name}/model.npz",
+                baselines=f"results/{d.name}/baselines.npz",
+                test_tracks=[clip_tracks(d.name, c) for c in batch],
+                test_sounds=[sound_of(d.name, c) for c in batch],
+                videos=[d.clips.loc[c, "video"] for c in batch],
+                truths=[t for t in (d.clips.loc[c, "truth"] for c in batch) if t],
+            output:
+                tsv=[
+                    report(
+                        f"results/{d.name}/test/{c}/metrics.tsv",
+                        caption="../report/metrics.rst",
+                        category="5. Evaluation",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "table": "metrics"},
+                    )
+                    for c in batch
+                ],
+                json=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
+                npz=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
+                units=[f"results/{d.name}/test/{c}/units.tsv" for c in batch],
+                observed=[f"results/{d.name}/test/{c}/observed.tsv" for c in batch],
+            params:
+                truths=[d.clips.loc[c, "truth"] or None for c in batch],
+                split=d.config["split"],
+                evaluate=d.config["evaluate"],
+                seed=d.config["synthesis"]["seed"],
+                calibrated=d.config["synthesis"]["calibrated"],
+            resources:
+                mem_mb=lambda wildcards, attempt: 3000 * attempt,
+                runtime=60,
+            threads: 1
+            log:
+                f"logs/{d.name}/evaluate/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/evaluate/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/evaluate.py"
 
-rule error_figures:
-    input:
-        evaluation=rules.evaluate.output.npz,
-        metrics=rules.evaluate.output.json,
-        tsv=rules.evaluate.output.tsv,
-        tracks=rules.track.output.tracks,
-        video=clip_video,
-    output:
-        field=report(
-            "results/{dataset}/test/{clip}/figures/error_field.png",
-            caption="../report/error_field.rst",
-            category="5. Evaluation",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "Fig. 3 error field"},
-        ),
-        trace=report(
-            "results/{dataset}/test/{clip}/figures/point_error.png",
-            caption="../report/point_error.rst",
-            category="5. Evaluation",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "Fig. 3 point error"},
-        ),
-        bars=report(
-            "results/{dataset}/test/{clip}/figures/metrics.png",
-            caption="../report/metrics_bars.rst",
-            category="5. Evaluation",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "metrics by method"},
-        ),
-    params:
-        point=setting("evaluate", "point"),
-    resources:
-        mem_mb=lambda wildcards, attempt: 1000 * attempt,
-        runtime=10,
-    threads: 1
-    log:
-        "logs/{dataset}/test/{clip}/error_figures.log",
-    benchmark:
-        "benchmarks/{dataset}/test/{clip}/error_figures.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/error_figures.py"
+        rule:
+            name:
+                batch_rule("error_figures", d, b)
+            input:
+                evaluations=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
+                metrics=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
+                tsv=[f"results/{d.name}/test/{c}/metrics.tsv" for c in batch],
+                videos=[d.clips.loc[c, "video"] for c in batch],
+            output:
+                field=[
+                    report(
+                        f"results/{d.name}/test/{c}/figures/error_field.png",
+                        caption="../report/error_field.rst",
+                        category="5. Evaluation",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "Fig. 3 error field"},
+                    )
+                    for c in batch
+                ],
+                trace=[
+                    report(
+                        f"results/{d.name}/test/{c}/figures/point_error.png",
+                        caption="../report/point_error.rst",
+                        category="5. Evaluation",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "Fig. 3 point error"},
+                    )
+                    for c in batch
+                ],
+                bars=[
+                    report(
+                        f"results/{d.name}/test/{c}/figures/metrics.png",
+                        caption="../report/metrics_bars.rst",
+                        category="5. Evaluation",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "metrics by method"},
+                    )
+                    for c in batch
+                ],
+            params:
+                point=d.config["evaluate"]["point"],
+            resources:
+                mem_mb=lambda wildcards, attempt: 1000 * attempt,
+                runtime=30,
+            threads: 1
+            log:
+                f"logs/{d.name}/error_figures/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/error_figures/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/error_figures.py"
 
 
 rule innovations_figure:

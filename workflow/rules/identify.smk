@@ -24,34 +24,44 @@ rule fit:
         "../scripts/fit.py"
 
 
-rule speech_figure:
-    input:
-        model=rules.fit.output.model,
-        tracks=rules.track.output.tracks,
-        sound=clip_sound,
-    output:
-        figure=report(
-            "results/{dataset}/figures/speech/{clip}.png",
-            caption="../report/speech.rst",
-            category="2. Speech input",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "spectrogram and the model's u(t)"},
-        ),
-    params:
-        split=setting("split"),
-        role=clip_role,
-    resources:
-        mem_mb=lambda wildcards, attempt: 1000 * attempt,
-        runtime=10,
-    threads: 1
-    log:
-        "logs/{dataset}/speech_figure/{clip}.log",
-    benchmark:
-        "benchmarks/{dataset}/speech_figure/{clip}.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/speech_figure.py"
+# The speech input as the model sees it, for the test clips only (where a person looks),
+# one job per batch of test clips.
+for d in DATASETS.values():
+    for b, batch in enumerate(d.test_batches):
+
+        rule:
+            name:
+                batch_rule("speech_figure", d, b)
+            input:
+                model=f"results/{d.name}/model.npz",
+                tracks=[clip_tracks(d.name, c) for c in batch],
+                sounds=[sound_of(d.name, c) for c in batch],
+            output:
+                figures=[
+                    report(
+                        f"results/{d.name}/figures/speech/{c}.png",
+                        caption="../report/speech.rst",
+                        category="2. Speech input",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "spectrogram and the model's u(t)"},
+                    )
+                    for c in batch
+                ],
+            params:
+                split=d.config["split"],
+                roles=["train" if c in d.train else "test" for c in batch],
+            resources:
+                mem_mb=lambda wildcards, attempt: 1000 * attempt,
+                runtime=30,
+            threads: 1
+            log:
+                f"logs/{d.name}/speech_figure/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/speech_figure/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/speech_figure.py"
 
 
 rule summary_tables:

@@ -1,37 +1,49 @@
-rule render:
-    input:
-        model=rules.fit.output.model,
-        trajectories=rules.synthesize.output.trajectories,
-        tracks=rules.track.output.tracks,
-        video=clip_video,
-        sound=clip_sound,
-    output:
-        video=report(
-            "results/{dataset}/test/{clip}/side_by_side.mp4",
-            caption="../report/side_by_side.rst",
-            category="4. Synthesis",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "side-by-side video"},
-        ),
-        filmstrip=report(
-            "results/{dataset}/test/{clip}/figures/filmstrip.png",
-            caption="../report/filmstrip.rst",
-            category="4. Synthesis",
-            subcategory="{dataset}: {clip}",
-            labels={"clip": "{clip}", "figure": "Fig. 4 filmstrip"},
-        ),
-    params:
-        split=setting("split"),
-        n_frames=setting("evaluate", "filmstrip_frames"),
-    resources:
-        mem_mb=lambda wildcards, attempt: 2000 * attempt,
-        runtime=30,
-    threads: 1
-    log:
-        "logs/{dataset}/test/{clip}/render.log",
-    benchmark:
-        "benchmarks/{dataset}/test/{clip}/render.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/render.py"
+# Side-by-side videos and the Fig. 4 filmstrips, one job per batch of test clips.
+for d in DATASETS.values():
+    for b, batch in enumerate(d.test_batches):
+
+        rule:
+            name:
+                batch_rule("render", d, b)
+            input:
+                model=f"results/{d.name}/model.npz",
+                trajectories=[f"results/{d.name}/test/{c}/synth.npz" for c in batch],
+                tracks=[clip_tracks(d.name, c) for c in batch],
+                videos=[d.clips.loc[c, "video"] for c in batch],
+                sounds=[sound_of(d.name, c) for c in batch],
+            output:
+                videos=[
+                    report(
+                        f"results/{d.name}/test/{c}/side_by_side.mp4",
+                        caption="../report/side_by_side.rst",
+                        category="4. Synthesis",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "side-by-side video"},
+                    )
+                    for c in batch
+                ],
+                filmstrips=[
+                    report(
+                        f"results/{d.name}/test/{c}/figures/filmstrip.png",
+                        caption="../report/filmstrip.rst",
+                        category="4. Synthesis",
+                        subcategory=f"{d.name}: {c}",
+                        labels={"clip": c, "figure": "Fig. 4 filmstrip"},
+                    )
+                    for c in batch
+                ],
+            params:
+                split=d.config["split"],
+                n_frames=d.config["evaluate"]["filmstrip_frames"],
+            resources:
+                mem_mb=lambda wildcards, attempt: 2000 * attempt,
+                runtime=60,
+            threads: 1
+            log:
+                f"logs/{d.name}/render/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/render/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/render.py"

@@ -11,10 +11,6 @@ rule sweep_point:
         unpack(test_inputs),
     output:
         metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
-    wildcard_constraints:
-        features="periodogram|logmel|mfcc",
-        nd=r"\d+|auto",
-        ns=r"\d+|auto",
     params:
         audio=setting("audio"),
         model=setting_without("model", "from_sweep"),

@@ -1,22 +1,28 @@
-rule synthesize:
-    input:
-        model=rules.fit.output.model,
-        tracks=rules.track.output.tracks,
-        sound=clip_sound,
-    output:
-        trajectories="results/{dataset}/test/{clip}/synth.npz",
-    params:
-        split=setting("split"),
-        synthesis=setting("synthesis"),
-    resources:
-        mem_mb=lambda wildcards, attempt: 1000 * attempt,
-        runtime=10,
-    threads: 1
-    log:
-        "logs/{dataset}/test/{clip}/synthesize.log",
-    benchmark:
-        "benchmarks/{dataset}/test/{clip}/synthesize.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/synthesize.py"
+# The test clips' motion from their speech, one job per batch of test clips (jobs.test_clips).
+for d in DATASETS.values():
+    for b, batch in enumerate(d.test_batches):
+
+        rule:
+            name:
+                batch_rule("synthesize", d, b)
+            input:
+                model=f"results/{d.name}/model.npz",
+                tracks=[clip_tracks(d.name, c) for c in batch],
+                sounds=[sound_of(d.name, c) for c in batch],
+            output:
+                trajectories=[f"results/{d.name}/test/{c}/synth.npz" for c in batch],
+            params:
+                split=d.config["split"],
+                synthesis=d.config["synthesis"],
+            resources:
+                mem_mb=lambda wildcards, attempt: 1000 * attempt,
+                runtime=30,
+            threads: 1
+            log:
+                f"logs/{d.name}/synthesize/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/synthesize/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/synthesize.py"

@@ -91,6 +91,29 @@ properties:
         maximum: 600
         description: Duration of the demo clip in seconds (60 fps).
         default: 10
+  jobs:
+    type: object
+    description: >-
+      How the per-clip work is cut into jobs (the whole run; not per dataset). A job's
+      start-up (Python and its imports, and under SLURM its own sbatch submission) costs more
+      than tracking or scoring one short clip, so each job takes a batch of clips.
+    additionalProperties: false
+    default: {}
+    properties:
+      track_clips:
+        type: integer
+        minimum: 1
+        description: >-
+          Clips tracked per job (rule track; the reference clip, the first of the table, is
+          tracked alone first, as the others reuse its point set).
+        default: 30
+      test_clips:
+        type: integer
+        minimum: 1
+        description: >-
+          Test clips per job of the per-test-clip rules (synthesize, render, evaluate,
+          error_figures, speech_figure).
+        default: 10
   tracking:
     type: object
     description: Lower-face point tracking (Shi-Tomasi + pyramidal Lucas-Kanade on a point mesh).

@@ -1,18 +1,18 @@
-"""Snakemake adapter of rule error_figures: Fig. 3 (error field, point error) and metric bars."""
+"""Snakemake adapter of the error_figures rules: Fig. 3 (error field, point error) and the
+metric bars of each test clip of a batch."""
 
-from facedyn.stages import error_figures, run_logged
+from facedyn.stages import error_figures, for_each_clip, run_logged
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
-run_logged(
-    sm.log[0],
-    error_figures,
-    sm.input.evaluation,
-    sm.input.metrics,
-    sm.input.tsv,
-    sm.input.tracks,
-    sm.input.video,
-    field=sm.output.field,
-    trace=sm.output.trace,
-    bars=sm.output.bars,
-    point=sm.params.point,
-)
+i, o = sm.input, sm.output
+clips = list(zip(i.evaluations, i.metrics, i.tsv, i.videos, o.field, o.trace, o.bars, strict=True))
+
+
+def draw_one(clip):
+    evaluation, metrics, tsv, video, field, trace, bars = clip
+    error_figures(
+        evaluation, metrics, tsv, video, field=field, trace=trace, bars=bars, point=sm.params.point
+    )
+
+
+run_logged(sm.log[0], for_each_clip, draw_one, clips, "error figures", lambda c: c[4])

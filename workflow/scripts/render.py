@@ -1,18 +1,36 @@
-"""Snakemake adapter of rule render: side-by-side video and the Fig. 4 filmstrip."""
+"""Snakemake adapter of the render rules: side-by-side video and the Fig. 4 filmstrip of
+each test clip of a batch."""
 
-from facedyn.stages import render_test, run_logged
+from facedyn.stages import for_each_clip, render_test, run_logged
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
-run_logged(
-    sm.log[0],
-    render_test,
-    sm.input.model,
-    sm.input.trajectories,
-    sm.input.tracks,
-    sm.input.video,
-    sm.input.sound,
-    sm.output.video,
-    sm.output.filmstrip,
-    split=sm.params.split,
-    n_filmstrip=sm.params.n_frames,
+i = sm.input
+clips = list(
+    zip(
+        i.trajectories,
+        i.tracks,
+        i.videos,
+        i.sounds,
+        sm.output.videos,
+        sm.output.filmstrips,
+        strict=True,
+    )
 )
+
+
+def render_one(clip):
+    trajectories, tracks, video, sound, out_video, out_filmstrip = clip
+    render_test(
+        i.model,
+        trajectories,
+        tracks,
+        video,
+        sound,
+        out_video,
+        out_filmstrip,
+        split=sm.params.split,
+        n_filmstrip=sm.params.n_frames,
+    )
+
+
+run_logged(sm.log[0], for_each_clip, render_one, clips, "render", lambda c: c[4])

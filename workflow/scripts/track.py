@@ -1,15 +1,23 @@
-"""Snakemake adapter of rule track: one call into facedyn.stages.track_clip."""
+"""Snakemake adapter of the track rules: facedyn.stages.track_clip on each clip of a batch."""
 
-from facedyn.stages import run_logged, track_clip
+from facedyn.stages import for_each_clip, run_logged, track_clip
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
-run_logged(
-    sm.log[0],
-    track_clip,
-    sm.input.video,
-    sm.output.tracks,
-    sm.params.tracking,
-    reference=sm.input.reference or None,
-    figure=sm.output.figure,
-    stats=sm.output.stats,
+clips = list(
+    zip(sm.input.videos, sm.output.tracks, sm.output.stats, sm.output.figures, strict=True)
 )
+
+
+def track_one(clip):
+    video, tracks, stats, figure = clip
+    track_clip(
+        video,
+        tracks,
+        sm.params.tracking,
+        reference=sm.input.reference or None,
+        figure=figure,
+        stats=stats,
+    )
+
+
+run_logged(sm.log[0], for_each_clip, track_one, clips, "track", lambda c: c[0])

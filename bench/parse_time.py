@@ -1,0 +1,96 @@
+"""How long the workflow takes to parse and plan (a dry run), for one GRID speaker and for
+the 34-speaker config, against Snakemake's own start-up (``snakemake --version``, the floor
+no workflow can go under). Also the jobs each plan holds and how many reach SLURM (the rest
+are ``localrules``).
+
+    .venv/bin/python bench/parse_time.py [--repeat 3]
+
+Needs ``data/grid/s1`` (``make grid SPEAKER=s1``). The 34-speaker plan is
+``config/grid_all.yaml`` with every speaker's table standing in by s1's 240 clips (the tables
+of s2..s34 and their videos need not exist here: only their number of rows matters to the
+plan), written into a temporary folder, the working folder of every dry run (nothing done yet). Best of ``--repeat`` runs, wall seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = Path(sys.executable).with_name("snakemake")
+LOCAL_RULES = {
+    "all",
+    "summary_tables",
+    "innovations_figure",
+    "metrics_summary",
+    "evaluation_figures",
+    "sweep_summary",
+    "datasets_summary",
+}
+
+
+def timed(cmd: list[str], repeat: int) -> tuple[float, str]:
+    best, out = float("inf"), ""
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+        if res.returncode != 0:
+            sys.exit(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
+        best, out = min(best, dt), res.stdout + res.stderr
+    return best, out
+
+
+def plan(text: str) -> tuple[int, int]:
+    """(jobs, jobs SLURM gets) of a dry run's job table."""
+    counts = {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", text, re.M)}
+    remote = sum(n for k, n in counts.items() if k not in LOCAL_RULES | {"total"})
+    return counts["total"], remote
+
+
+def all_speakers_config(folder: Path) -> Path:
+    cfg = yaml.safe_load((REPO / "config/grid_all.yaml").read_text())
+    for entry in cfg["datasets"]:
+        entry.update(
+            clips=str(REPO / "config/grid_clips.tsv"), clips_root=str(REPO / "data/grid/s1")
+        )
+    path = folder / "grid_all_s1x34.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3)
+    args = p.parse_args()
+    if not (REPO / "data/grid/s1").is_dir():
+        sys.exit("data/grid/s1 is missing: run `make grid SPEAKER=s1` first.")
+    floor, _ = timed([str(SNAKEMAKE), "--version"], args.repeat)
+    rows = [("`snakemake --version` (the floor)", floor, None, None)]
+    with tempfile.TemporaryDirectory() as tmp:
+        # a fresh working folder (no results yet) that sees the repository's config and data
+        for name in ("config", "data"):
+            (Path(tmp) / name).symlink_to(REPO / name)
+        for name, config in (
+            ("config/grid.yaml (240 clips)", REPO / "config/grid.yaml"),
+            ("config/grid_all.yaml (34 x 240 clips)", all_speakers_config(Path(tmp))),
+        ):
+            cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--configfile", str(config)]
+            cmd += ["--dry-run", "--quiet", "rules", "--cores", "1", "--directory", tmp]
+            seconds, text = timed(cmd, args.repeat)
+            rows.append((name, seconds, *plan(text)))
+    print(f"| dry run (best of {args.repeat}) | wall s | jobs | jobs on SLURM |")
+    print("|---|---|---|---|")
+    for name, s, jobs, remote in rows:
+        print(f"| {name} | {s:.2f} | {jobs if jobs is not None else ''} | {remote or ''} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""The per-clip stages run as batch jobs (config ``jobs:``): the reference clip alone, then
+the other clips in batches that reuse its point set; the test clips' chain in batches. Dry
+runs on a clip table of empty files (nothing is read before a job runs)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import REPO, run_snakemake
+
+CLIPS = ["c0", "c1", "c2", "c3", "c4", "c5", "c6"]  # c0 the reference; c5, c6 test
+TEST = {"c5", "c6"}
+
+
+def _config(work: Path, jobs: dict | None = None, rows: list[str] | None = None) -> Path:
+    work.mkdir(parents=True, exist_ok=True)
+    for c in CLIPS:
+        (work / f"{c}.mp4").write_bytes(b"")
+    table = rows or [f"{c}\t{work / c}.mp4\t{'test' if c in TEST else 'train'}" for c in CLIPS]
+    (work / "clips.tsv").write_text("clip\tvideo\trole\n" + "\n".join(table) + "\n")
+    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    cfg.update(dataset="spk", clips=str(work / "clips.tsv"), split={"kind": "clips"})
+    cfg["sweep"] = {"n_det": [], "n_stoch": [], "u_dim": []}
+    if jobs is not None:
+        cfg["jobs"] = jobs
+    path = work / "batches.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _plan(out) -> dict[str, int]:
+    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+    return {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", out.stdout + out.stderr, re.M)}
+
+
+def test_clips_are_tracked_and_tested_in_batches(tmp_path):
+    config = _config(tmp_path, {"track_clips": 2, "test_clips": 1})
+    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules"))
+    # the reference alone, then the 6 others two by two
+    assert sorted(k for k in plan if k.startswith("track_")) == [f"track_spk_{b}" for b in range(4)]
+    for stage in ("synthesize", "render", "evaluate", "error_figures", "speech_figure"):
+        assert sorted(k for k in plan if k.startswith(f"{stage}_")) == [
+            f"{stage}_spk_0",
+            f"{stage}_spk_1",
+        ], plan
+    assert plan["fit"] == plan["baselines"] == 1
+    assert plan["total"] == 4 + 5 * 2 + 7  # + fit, baselines, 4 dataset summaries, all
+
+
+def test_one_clip_plans_the_reference_and_its_own_batch(tmp_path):
+    config = _config(tmp_path, {"track_clips": 2, "test_clips": 1})
+    target = "results/spk/clips/c3/tracks.npz"
+    out = run_snakemake(tmp_path, config, "--dry-run", target)
+    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", "--", target))
+    assert plan == {"track_spk_0": 1, "track_spk_2": 1, "total": 2}, plan
+    text = out.stdout + out.stderr
+    # batch 2 (c3, c4) reads the reference's tracks and writes both clips' files
+    assert "results/spk/clips/c0/tracks.npz" in text
+    assert "results/spk/clips/c4/tracks.json" in text
+
+
+def test_default_batches_on_the_demo_config(tmp_path):
+    plan = _plan(run_snakemake(tmp_path, _config(tmp_path), "--dry-run", "--quiet", "rules"))
+    assert [k for k in plan if k.startswith("track_")] == ["track_spk_0", "track_spk_1"]
+    assert [k for k in plan if k.startswith("evaluate_")] == ["evaluate_spk_0"]
+
+
+@pytest.mark.parametrize("size", [0, "many"])
+def test_bad_batch_size_is_named(tmp_path, size):
+    out = run_snakemake(
+        tmp_path, _config(tmp_path, {"track_clips": size}), "--dry-run", "--quiet", "rules"
+    )
+    assert out.returncode != 0
+    assert "key 'jobs.track_clips'" in out.stdout + out.stderr
+
+
+def test_every_bad_row_of_the_clip_table_is_named_at_once(tmp_path):
+    rows = [
+        f"c0\t{tmp_path}/c0.mp4\ttrain",
+        f"c 1\t{tmp_path}/c1.mp4\ttrain",  # a space: not a clip id
+        f"c2\t{tmp_path}/c2.mp4\ttest",
+        f"c3\t{tmp_path}/c3.mp4\tvalidation",  # not a role
+    ]
+    out = run_snakemake(tmp_path, _config(tmp_path, rows=rows), "--dry-run", "--quiet", "rules")
+    text = out.stdout + out.stderr
+    assert out.returncode != 0
+    assert re.search(r"line 3: key 'clip'", text), text[-3000:]
+    assert re.search(r"line 5: key 'role'", text), text[-3000:]
+    assert not (tmp_path / "results").exists()
