@@ -8,7 +8,8 @@ are ``localrules``).
 Needs ``data/grid/s1`` (``make grid SPEAKER=s1``). The 34-speaker plan is
 ``config/grid_all.yaml`` with every speaker's table standing in by s1's 240 clips (the tables
 of s2..s34 and their videos need not exist here: only their number of rows matters to the
-plan), written into a temporary folder, the working folder of every dry run (nothing done yet). Best of ``--repeat`` runs, wall seconds.
+plan). Every dry run works in a fresh temporary folder (nothing done yet) that sees the
+repository's config/ and data/. Best of ``--repeat`` runs, wall seconds.
 """
 
 from __future__ import annotations
