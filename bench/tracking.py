@@ -16,8 +16,15 @@ Parts
 -----
 speed
     decode + track of a 640x480, 60 fps H.264 clip of a moving texture (10 s, 200 points,
-    polygon mask), facedyn against plain LK, best of 3; and decode + track of the vertical
-    1080x1920 HEVC talking video (decode alone given for scale).
+    polygon mask; it moves by 0.1-0.3 px a frame, interpolated, so no two frames repeat),
+    facedyn against plain LK, best of 5; and decode + track of the vertical 1080x1920 HEVC
+    talking video (decode alone given for scale).
+startup
+    ``python -m facedyn --help`` (best of 5), and ``python -m facedyn track`` on a 1 s demo
+    clip from process start to the first frame with points and to the first frame tracked
+    from the one before (best of 5, clocked by the parent; default landmarks), with the
+    imports that cost most (``-X importtime``) and the engine log lines on its stderr
+    (TensorFlow Lite / absl; there should be none).
 demo
     the synthetic demo clip (ground truth): per point per frame error, measured and filled
     samples together and apart.
@@ -40,6 +47,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import subprocess
 import sys
 import tempfile
 import time
@@ -90,6 +99,11 @@ def plain_lk(video, params: TrackingParams | None = None, fb_max: float = 1.0) -
 
 # ------------------------------------------------------------------------------ speed
 def _texture_clip(path: Path, seconds: float, fps: int = 60) -> None:
+    """A blurred noise texture that moves smoothly (sub-pixel, bilinear): every frame differs
+    from the one before, as a camera's do. (Until 2026-12, nearest-neighbour warping made it
+    move in whole-pixel steps: 74 % of its frames repeated the one before exactly, the
+    tracker, since it recognises frozen pictures, left 502 of its 600 frames untracked and
+    registered the point set again 113 times, so the table timed that, not tracking.)"""
     rng = np.random.default_rng(0)
     noise = rng.random((600, 800)).astype(np.float32) * 255
     big = cv2.normalize(cv2.GaussianBlur(noise, (0, 0), 2.5), None, 0, 255, cv2.NORM_MINMAX)
@@ -99,7 +113,7 @@ def _texture_clip(path: Path, seconds: float, fps: int = 60) -> None:
         s.options = {"crf": "18"}
         for t in range(int(seconds * fps)):
             m = np.float32([[1, 0, 80 + 6 * np.sin(t / 20)], [0, 1, 60 + 4 * np.cos(t / 31)]])
-            g = cv2.warpAffine(big, m, (640, 480), flags=cv2.WARP_INVERSE_MAP)
+            g = cv2.warpAffine(big, m, (640, 480), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
             rgb = np.dstack([np.clip(g, 0, 255).astype(np.uint8)] * 3)
             for pkt in s.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
                 out.mux(pkt)
@@ -113,7 +127,7 @@ def bench_speed(tmp: Path) -> None:
     poly = ((200.0, 150.0), (440.0, 150.0), (440.0, 330.0), (200.0, 330.0))
     params = TrackingParams(mask="polygon", polygon=poly, stabilize="none", landmarks="off")
     best, best_lk, best_dec = 0.0, 0.0, 0.0
-    for _ in range(3):
+    for _ in range(5):
         t0 = time.perf_counter()
         n = sum(1 for _ in media.iter_frames(clip))
         best_dec = max(best_dec, n / (time.perf_counter() - t0))
@@ -123,7 +137,7 @@ def bench_speed(tmp: Path) -> None:
         t0 = time.perf_counter()
         lk = plain_lk(clip, params)
         best_lk = max(best_lk, lk["frames"] / (time.perf_counter() - t0))
-    say("## Speed (one thread, best of 3)")
+    say("## Speed (one thread, best of 5)")
     say()
     say("| clip | decode only | facedyn decode + track | plain LK decode + track |")
     say("|---|---|---|---|")
@@ -131,6 +145,9 @@ def bench_speed(tmp: Path) -> None:
         f"| 640x480 H.264, {tr.n_points} points, {tr.n_frames} frames | {best_dec:.0f} fps | "
         f"**{best:.0f} fps** | {best_lk:.0f} fps ({lk['kept']} of {lk['n']} points kept) |"
     )
+    if tr.stats["untracked_frames"]:
+        why = tr.stats["untrusted_frames"]
+        say(f"(facedyn left {tr.stats['untracked_frames']} frames untracked: {why})")
     kitchen = SHARED / "data" / "talking" / "kitchen_vertical_20s.mp4"
     if kitchen.is_file():
         t0 = time.perf_counter()
@@ -146,6 +163,118 @@ def bench_speed(tmp: Path) -> None:
             f"landmarks {'on' if tr.stats['landmarks'] else 'off'} | {dec:.0f} fps | "
             f"**{fps:.0f} fps** | {lk['frames'] / (time.perf_counter() - t0):.0f} fps |"
         )
+    say()
+
+
+# ------------------------------------------------------------------------------ start-up
+#: Run as ``python -c`` with the arguments of ``facedyn``: runs ``python -m facedyn`` and
+#: prints (stderr) the monotonic clock at the first frame with points and at the first frame
+#: tracked from the one before. (facedyn.tracking is imported first to hook the tracker; the
+#: command imports it anyway, so the modules loaded and their cost are the same.)
+_FIRST_FRAME = r"""
+import runpy, sys, time
+import facedyn.tracking as T
+feed, marks = T._Tracker.feed, []
+def timed(self, t, frame):
+    feed(self, t, frame)
+    if self.pos[t] is not None and len(marks) < 2:
+        marks.append(time.monotonic())
+        if len(marks) == 2:
+            print("FIRST-FRAME", *map(repr, marks), file=sys.stderr, flush=True)
+T._Tracker.feed = timed
+sys.argv = ["facedyn", *sys.argv[1:]]
+runpy.run_module("facedyn", run_name="__main__", alter_sys=True)
+"""
+
+
+#: The log lines of the landmark engines' native libraries (TensorFlow Lite, absl).
+_ENGINE_LOG = re.compile(
+    r"^(INFO: Created TensorFlow Lite|WARNING: All log messages before absl::InitializeLog"
+    r"|[IWEF]\d{4} \d\d:\d\d:[\d.]+ +\d+ \S+:\d+\])"
+)
+
+
+def _child_env(**extra: str) -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", **extra}
+
+
+def _top_imports(stderr: str, n: int = 8) -> list[tuple[str, float]]:
+    """The ``n`` costliest imports at the outermost level of ``-X importtime`` output (s)."""
+    rows = []
+    for line in stderr.splitlines():
+        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| (\S.*)$", line)
+        if m:  # outermost level: the name is not indented
+            rows.append((m.group(2), int(m.group(1)) / 1e6))
+    return sorted(rows, key=lambda r: -r[1])[:n]
+
+
+def bench_startup(tmp: Path, repeats: int = 5) -> None:
+    from facedyn import demo
+    from facedyn import landmarks as lmk
+
+    py = sys.executable
+    help_s = []
+    for _ in range(repeats):
+        t0 = time.monotonic()
+        subprocess.run([py, "-m", "facedyn", "--help"], check=True, capture_output=True)
+        help_s.append(time.monotonic() - t0)
+    clip = demo.make_demo(tmp / "startup", seed=0, seconds=1)
+    engines = [None] + [
+        e for e in lmk.ENGINES if lmk.engine_name(lmk.LandmarkParams(engine=e)) == e
+    ]
+    say("## Start-up (one thread, best of 5, wall clock from process start)")
+    say()
+    say(f"`python -m facedyn --help`: **{min(help_s):.2f} s** (median {np.median(help_s):.2f} s)")
+    say()
+    say(
+        "| `python -m facedyn track` (1 s demo clip, 60 frames) | landmarks | first frame "
+        "with points | first frame tracked | whole command | engine log lines on stderr | "
+        "facedyn's line on stderr |"
+    )
+    say("|---|---|---|---|---|---|---|")
+    for eng in engines:
+        env = _child_env(**({lmk.ENGINE_ENV: eng} if eng else {}))
+        argv = ["track", str(clip.video), "--out", str(tmp / "startup" / "t.npz")]
+        if eng is None:
+            argv += ["--landmarks", "off"]
+        firsts, totals, leaked, own = [], [], 0, True
+        for _ in range(repeats):
+            t0 = time.monotonic()
+            r = subprocess.run(
+                [py, "-c", _FIRST_FRAME, *argv], capture_output=True, text=True, env=env
+            )
+            totals.append(time.monotonic() - t0)
+            if r.returncode:
+                raise RuntimeError(f"facedyn track failed:\n{r.stderr}")
+            lines = r.stderr.splitlines()
+            mark = next(ln for ln in lines if ln.startswith("FIRST-FRAME"))
+            firsts.append([float(v) - t0 for v in mark.split()[1:]])
+            leaked = max(leaked, sum(bool(_ENGINE_LOG.match(ln)) for ln in lines))
+            own &= any(re.match(r"track demo\.mp4: 60/60 frame", ln) for ln in lines)
+        first = np.min(np.asarray(firsts), axis=0)
+        say(
+            f"| | {eng or 'off'} | **{first[0]:.2f} s** | {first[1]:.2f} s | "
+            f"{min(totals):.2f} s | {leaked} | {'yes' if own else 'MISSING'} |"
+        )
+    say()
+    r = subprocess.run(
+        [
+            py,
+            "-X",
+            "importtime",
+            "-c",
+            _FIRST_FRAME,
+            "track",
+            str(clip.video),
+            "--out",
+            str(tmp / "startup" / "t.npz"),
+        ],
+        capture_output=True,
+        text=True,
+        env=_child_env(),
+    )
+    top = ", ".join(f"{name} {sec:.2f} s" for name, sec in _top_imports(r.stderr))
+    say(f"Costliest imports of `facedyn track` (default landmarks; `-X importtime`): {top}.")
     say()
 
 
@@ -390,7 +519,7 @@ def bench_grid(n_clips: int | None) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", nargs="*", default=["speed", "demo", "real", "grid"])
+    ap.add_argument("--only", nargs="*", default=["speed", "startup", "demo", "real", "grid"])
     ap.add_argument("--grid", type=int, default=None, help="GRID clips (default all)")
     ap.add_argument("--demo-dir", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the tables here")
@@ -400,6 +529,8 @@ def main() -> None:
         tmp = Path(d)
         if "speed" in args.only:
             bench_speed(tmp)
+        if "startup" in args.only:
+            bench_startup(tmp)
         if "demo" in args.only:
             bench_demo(tmp, args.demo_dir)
         if "real" in args.only:

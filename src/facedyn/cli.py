@@ -9,7 +9,11 @@ their defaults are the parameter dataclasses' (``TrackingParams``, ``AudioParams
 line overrides the file.
 
 Subcommands are registered in :data:`SUBCOMMANDS`: one ``_add_<name>(sub)`` function each, which
-adds its parser and sets ``func`` to its ``_run_<name>(args)``.
+adds its parser and sets ``func`` to its ``_run_<name>(args)``. It calls ``sub.add_parser`` first
+and imports what its options need only after that: a command line builds the options of the
+subcommand it runs alone and registers the others by name and help (:func:`build_parser`), so
+that ``facedyn --help`` starts in a fifth of a second and ``facedyn track`` loads no audio,
+model or synthesis code.
 """
 
 from __future__ import annotations
@@ -147,8 +151,6 @@ def _run_demo_clip(args: argparse.Namespace) -> None:
 
 
 def _add_track(sub: argparse._SubParsersAction) -> None:
-    from facedyn.tracking import TrackingParams
-
     p = sub.add_parser(
         "track",
         help="track lower-face points in a video",
@@ -161,6 +163,8 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference", type=Path, help="tracks.npz (or model) whose points to reuse")
     p.add_argument("--figure", type=Path, help="also write the tracked-points figure (png/svg)")
     _add_config(p)
+    from facedyn.tracking import TrackingParams
+
     _section_options(p, "tracking", TrackingParams)
     p.set_defaults(func=_run_track)
 
@@ -190,8 +194,6 @@ def _run_track(args: argparse.Namespace) -> None:
 
 
 def _add_audio_features(sub: argparse._SubParsersAction) -> None:
-    from facedyn.audio import AudioParams
-
     p = sub.add_parser(
         "audio-features",
         help="one clip's speech periodograms and a PCA u(t) of its own",
@@ -208,6 +210,8 @@ def _add_audio_features(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-fraction", type=float, default=0.5, help="PCA on the first part")
     p.add_argument("--figure", type=Path, help="also write the spectrogram figure")
     _add_config(p)
+    from facedyn.audio import AudioParams
+
     _section_options(p, "audio", AudioParams)
     p.set_defaults(func=_run_audio_features)
 
@@ -229,10 +233,6 @@ def _run_audio_features(args: argparse.Namespace) -> None:
 
 
 def _add_fit(sub: argparse._SubParsersAction) -> None:
-    from facedyn.audio import AudioParams
-    from facedyn.synthesis import FitParams
-    from facedyn.tracking import TrackingParams
-
     p = sub.add_parser(
         "fit",
         help="fit the face model from clips of one speaker",
@@ -259,6 +259,10 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
         "features, u_dim, n_det, n_stoch), as the workflow does with model.from_sweep",
     )
     _add_config(p)
+    from facedyn.audio import AudioParams
+    from facedyn.synthesis import FitParams
+    from facedyn.tracking import TrackingParams
+
     _section_options(p, "tracking", TrackingParams)
     _section_options(p, "audio", AudioParams)
     _section_options(p, "model", FitParams)
@@ -291,8 +295,6 @@ def _run_fit(args: argparse.Namespace) -> None:
 
 
 def _add_synthesize(sub: argparse._SubParsersAction) -> None:
-    from facedyn.synthesis import SynthesisParams
-
     p = sub.add_parser(
         "synthesize",
         help="synthesize a talking face for new speech",
@@ -306,6 +308,8 @@ def _add_synthesize(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=["full", "deterministic", "gaussian"], default="full")
     p.add_argument("--trajectories", type=Path, help="also write every sample's points (.npz)")
     _add_config(p)
+    from facedyn.synthesis import SynthesisParams
+
     _section_options(p, "synthesis", SynthesisParams)
     p.set_defaults(func=_run_synthesize)
 
@@ -408,8 +412,6 @@ def _run_outputs(args: argparse.Namespace) -> None:
 
 
 def _add_grid(sub: argparse._SubParsersAction) -> None:
-    from facedyn.grid import DEFAULT_URL
-
     p = sub.add_parser(
         "grid",
         help="download one GRID speaker (video + alignments) and check every file's SHA-256",
@@ -422,6 +424,8 @@ def _add_grid(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--speaker", default="s1", help="GRID speaker (default s1)")
     p.add_argument("--dest", type=Path, default=Path("data/grid"), help="default data/grid")
+    from facedyn.grid import DEFAULT_URL
+
     p.add_argument(
         "--url", default=DEFAULT_URL, help=f"base URL of the record's files (default {DEFAULT_URL})"
     )
@@ -467,7 +471,53 @@ SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _Summarised(Exception):
+    """Raised by :class:`_SummaryOnly` once a subcommand has registered its name."""
+
+
+class _SummaryOnly:
+    """The subparsers seen by an ``_add_<name>`` whose options are not needed: its
+    ``add_parser`` registers the subcommand's name and help and then stops the function
+    (``_Summarised``), before the options and the imports they need (each ``_add_<name>``
+    calls ``add_parser`` before it imports anything)."""
+
+    def __init__(self, sub: argparse._SubParsersAction) -> None:
+        self._sub = sub
+        self.name = ""
+
+    def add_parser(self, name: str, **kw: Any) -> argparse.ArgumentParser:
+        self._sub.add_parser(name, help=kw.get("help"))
+        self.name = name
+        raise _Summarised
+
+
+def _summarise(add: Callable[[argparse._SubParsersAction], None], sub) -> str:
+    """Register the subcommand of ``add`` on ``sub`` by name and help only; its name."""
+    proxy = _SummaryOnly(sub)
+    try:
+        add(proxy)  # type: ignore[arg-type]
+    except _Summarised:
+        pass
+    return proxy.name
+
+
+def _command(argv: Sequence[str]) -> str:
+    """The subcommand ``argv`` names: its first word that is not an option (the options
+    before it, -v, -q, --version and --help, take no value); "" when there is none."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``facedyn`` parser with every subcommand.
+
+    Parameters
+    ----------
+    command : str or None
+        None: every subcommand with all its options. A name (or "", none): only that
+        subcommand gets its options; the others are registered by name and help alone, so
+        that ``facedyn --help`` and ``facedyn track`` import neither the audio, the model nor
+        the synthesis code (the start-up a command pays before it starts).
+    """
     parser = argparse.ArgumentParser(
         prog="facedyn",
         description="Speech-driven facial motion: tracking, decoupled subspace identification, "
@@ -483,7 +533,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in SUBCOMMANDS:
-        add(sub)
+        if command is None:
+            add(sub)
+            continue
+        names = argparse.ArgumentParser(add_help=False).add_subparsers()
+        if _summarise(add, names) == command:
+            add(sub)
+        else:
+            _summarise(add, sub)
     return parser
 
 
@@ -491,7 +548,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``facedyn`` console script; returns the exit status (see --help)."""
     from facedyn._progress import configure_logging
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(_command(argv)).parse_args(argv)
     configure_logging(-1 if args.quiet else args.verbose)
     if args.command == "live":
         return args.func(args)

@@ -12,13 +12,15 @@ import copy
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jsonschema
-import pandas as pd
 import yaml
 
 from facedyn.errors import ConfigError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["load_clips", "load_schema", "read_config", "schema_path", "validate_config"]
 
@@ -160,6 +162,8 @@ def load_clips(
             f"clip table {path} not found: set 'clips:' in the config to a TSV with columns "
             "clip, video[, audio]."
         )
+    import pandas as pd  # here: `facedyn track` and the --help need no pandas
+
     table = pd.read_csv(path, sep="\t", dtype=str, keep_default_na=False, comment="#")
     table.columns = [c.strip() for c in table.columns]
     schema = load_schema(schema_path)

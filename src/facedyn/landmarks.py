@@ -70,10 +70,14 @@ Challenge", ICCV Workshops 2013 (the 68-point layout).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib.metadata
 import importlib.util
 import os
+import re
+import sys
+import tempfile
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -176,6 +180,18 @@ ENGINE_ENV = "FACEDYN_LANDMARKS_ENGINE"
 # The one warning MediaPipe 0.10.14 raises on every frame with protobuf 4.25 (its own use of a
 # deprecated protobuf call); silenced around its calls only.
 _MP_WARNING = r"SymbolDatabase\.GetPrototype\(\) is deprecated"
+# What the engines' native libraries (TensorFlow Lite, absl logging) print on the process's
+# stderr when a graph or an interpreter opens: TFLite's "INFO: Created TensorFlow Lite XNNPACK
+# delegate for CPU.", absl's "WARNING: All log messages before absl::InitializeLog() is
+# called are written to STDERR" and its info and warning lines ("W0000 00:00:1798049417.194319
+# 5496 inference_feedback_manager.cc:114] Feedback manager requires ..."). No environment
+# variable reaches them (GLOG_minloglevel and TF_CPP_MIN_LOG_LEVEL are read by neither
+# library), so stderr is filtered around those calls (_native_log_filtered). Their error and
+# fatal lines (``E``/``F``, "ERROR:") are passed on.
+_NATIVE_NOISE = re.compile(
+    rb"^(INFO: |WARNING: All log messages before absl::InitializeLog\(\)"
+    rb"|[IW]\d{4} \d\d:\d\d:[\d.]+ +\d+ [\w.+-]+:\d+\] )"
+)
 # A face the detector finds only in a window (smaller than ~1/7 of the longer image side) is
 # followed in a window of _CROP times its box until its box reaches _LARGE of that side.
 _LARGE = 0.2
@@ -325,6 +341,41 @@ class LandmarkParams:
 
 
 # ------------------------------------------------------------------------------ backend
+@contextlib.contextmanager
+def _native_log_filtered() -> Iterator[None]:
+    """Drop the engines' native log lines (_NATIVE_NOISE) written to stderr meanwhile.
+
+    The process's stderr (file descriptor 2, where C++ code writes) goes to a temporary file
+    for the duration; afterwards it is restored and every other line written meanwhile
+    (Python's own writes to ``sys.stderr`` included, flushed first) is passed on in order.
+    Exceptions propagate unchanged. Used around the calls that open a graph or an
+    interpreter only: those are where the libraries log.
+    """
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):  # no usable stderr: nothing to filter
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            kept = b"".join(
+                line
+                for line in tmp.read().splitlines(keepends=True)
+                if not _NATIVE_NOISE.match(line)
+            )
+            if kept:
+                os.write(2, kept)
+
+
 def _mediapipe_root() -> Path | None:
     """Folder of the installed mediapipe package, found without importing it (~1 s)."""
     spec = importlib.util.find_spec("mediapipe")
@@ -435,7 +486,8 @@ def _resolve(params: LandmarkParams) -> str:
 def _litert_model(refine: bool) -> _litert_mesh.FaceMesh:
     """The litert engine's interpreters, loaded once per mesh model (one thread each)."""
     try:
-        return _litert_mesh.FaceMesh(attention=refine, num_threads=1)
+        with _native_log_filtered():
+            return _litert_mesh.FaceMesh(attention=refine, num_threads=1)
     except (ImportError, ValueError, RuntimeError) as e:
         raise LandmarkBackendMissingError(
             f"the litert landmark engine cannot load its runtime or models ({e}); "
@@ -467,6 +519,9 @@ def _solution() -> tuple[Any, str]:
     return SolutionBase, face_mesh._BINARYPB_FILE_PATH
 
 
+_Found = tuple[list[NDArray[np.float64]], list[tuple[NDArray[np.float64], float]]]
+
+
 def _graph(params: LandmarkParams, static: bool) -> Any:
     """A face-mesh graph: ``static`` detects on every image, else tracks between frames."""
     base, path = _solution()
@@ -488,12 +543,33 @@ def _graph(params: LandmarkParams, static: bool) -> Any:
     )
 
 
+class _Graph:
+    """A MediaPipe face-mesh graph, built on its first image: building it and running that
+    image (when its calculators open on the graph's own threads, load the models and log)
+    happen in one stretch with the native log filtered."""
+
+    def __init__(self, params: LandmarkParams, static: bool) -> None:
+        self._params, self._static = params, static
+        self._graph: Any = None
+
+    def process(self, rgb: NDArray[np.uint8]) -> _Found:
+        if self._graph is not None:
+            return _run(self._graph, rgb)
+        with _native_log_filtered():
+            graph = _graph(self._params, self._static)
+            found = _run(graph, rgb)
+        self._graph = graph
+        return found
+
+    def close(self) -> None:
+        if self._graph is not None:
+            self._graph.close()
+            self._graph = None
+
+
 @functools.cache
-def _static_graph(params: LandmarkParams) -> Any:
-    return _graph(params, static=True)
-
-
-_Found = tuple[list[NDArray[np.float64]], list[tuple[NDArray[np.float64], float]]]
+def _static_graph(params: LandmarkParams) -> _Graph:
+    return _Graph(params, static=True)
 
 
 def _static_runner(params: LandmarkParams) -> Callable[[NDArray[np.uint8]], _Found]:
@@ -505,30 +581,18 @@ def _static_runner(params: LandmarkParams) -> Callable[[NDArray[np.uint8]], _Fou
             min_presence=params.min_tracking_confidence,
             max_faces=params.max_faces,
         )
-    return functools.partial(_run, _static_graph(params))
+    return _static_graph(params).process
 
 
-class _MediapipeVideo:
-    """MediaPipe's video graph behind the interface of :class:`_litert_mesh.VideoMesh`."""
-
-    def __init__(self, params: LandmarkParams) -> None:
-        self._graph = _graph(params, static=False)
-
-    def process(self, rgb: NDArray[np.uint8]) -> _Found:
-        return _run(self._graph, rgb)
-
-    def close(self) -> None:
-        self._graph.close()
-
-
-def _video_runner(params: LandmarkParams) -> _MediapipeVideo | _litert_mesh.VideoMesh:
+def _video_runner(params: LandmarkParams) -> _Graph | _litert_mesh.VideoMesh:
     if _resolve(params) == "litert":
         return _litert_mesh.VideoMesh(
             _litert_model(params.refine),
             params.min_detection_confidence,
             params.min_tracking_confidence,
         )
-    return _MediapipeVideo(params)
+    # MediaPipe's video graph has the interface of _litert_mesh.VideoMesh
+    return _Graph(params, static=False)
 
 
 def _rgb(image: ArrayLike) -> NDArray[np.uint8]:

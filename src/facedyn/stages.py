@@ -148,7 +148,6 @@ def track_clip(
     figure, stats : path, optional
         Where to write the tracked-points figure and another copy of the statistics JSON.
     """
-    from facedyn import plots
     from facedyn.tracking import track
 
     ref = load_reference(reference) if reference else None
@@ -157,6 +156,8 @@ def track_clip(
     if stats is not None and Path(stats) != Path(out).with_suffix(".json"):
         write_json(stats, tracks.stats)
     if figure:
+        from facedyn import plots  # matplotlib only when a figure is asked for
+
         plots.plot_tracked_points(tracks, figure)
     return tracks
 

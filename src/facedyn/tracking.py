@@ -541,11 +541,22 @@ def _polygon_mask(polygon: NDArray[np.float64], shape: tuple[int, int]) -> NDArr
     return mask.astype(bool)
 
 
+def _block_means(image: NDArray, rows: int, cols: int) -> NDArray[np.float64]:
+    """Means of the _MB x _MB blocks of ``image`` (``rows`` x ``cols`` of them, float32 data
+    of integers): exact, as the block sums stay below 2**24 and the area resize divides them by
+    256."""
+    return cv2.resize(image, (cols, rows), interpolation=cv2.INTER_AREA).astype(np.float64)
+
+
 def _region_garbage(
     image: NDArray[np.uint8], box: tuple[float, float, float, float], margin: float = 0.1
 ) -> bool:
     """Whether the face region ``box`` (x, y, w, h; widened by ``margin``) of ``image`` is
-    decoder garbage: grey fill or pasted blocks (see _GREY_MAX and _BLOCKY_MAX)."""
+    decoder garbage: grey fill or pasted blocks (see _GREY_MAX and _BLOCKY_MAX).
+
+    Run on every tracked frame, so it is computed with OpenCV's vectorised kernels on integer
+    data: the block means and variances are exact, and so are the luma step sums.
+    """
     h, w = image.shape[:2]
     x, y, bw, bh = box
     x0 = max(0, int((x - margin * bw) // _MB) * _MB)
@@ -557,28 +568,35 @@ def _region_garbage(
     crop = image[y0:y1, x0:x1]
     rows, cols = (y1 - y0) // _MB, (x1 - x0) // _MB
     if crop.ndim == 3:
-        yuv = cv2.cvtColor(np.ascontiguousarray(crop), cv2.COLOR_RGB2YUV).astype(np.float32)
-        luma = yuv[:, :, 0]
-        chroma = np.abs(yuv[:, :, 1:] - 128.0).reshape(rows, _MB, cols, _MB, 2).mean(axis=(1, 3))
+        yuv = cv2.cvtColor(crop, cv2.COLOR_RGB2YUV)
+        luma = cv2.extractChannel(yuv, 0)
+        # |Y - 128|, |U - 128|, |V - 128| (exact in uint8); the chroma's block means
+        dev = cv2.absdiff(yuv, (128.0, 128.0, 128.0, 0.0))
+        chroma = _block_means(dev.astype(np.float32), rows, cols)[:, :, 1:]
         neutral = (chroma < _GREY_CHROMA).all(axis=2)
     else:
-        luma = crop.astype(np.float32)
+        luma = np.ascontiguousarray(crop)
         neutral = np.ones((rows, cols), bool)
-    blocks = luma.reshape(rows, _MB, cols, _MB)
     # in a picture with colour, grey fill is decoder garbage; in a black-and-white one only
     # exact fill is (grey skin must not count)
     tol, flat = (_GREY_TOL, _GREY_STD) if not neutral.all() else (2.0, 0.5)
-    fill = (
-        neutral
-        & (np.abs(blocks.mean(axis=(1, 3)) - 128.0) < tol)
-        & (blocks.std(axis=(1, 3)) < flat)
-    )
+    lf = luma.astype(np.float32)
+    mean = _block_means(lf, rows, cols)
+    var = _block_means(lf * lf, rows, cols) - mean * mean
+    fill = neutral & (np.abs(mean - 128.0) < tol) & (var < flat * flat)
     if fill.sum() >= 2 and fill.mean() > _GREY_MAX:
         return True
-    dx = np.abs(np.diff(luma, axis=1))
-    dy = np.abs(np.diff(luma, axis=0))
-    step = 0.5 * (dx.mean() + dy.mean())
-    edge = 0.5 * (dx[:, _MB - 1 :: _MB].mean() + dy[_MB - 1 :: _MB, :].mean())
+    # mean absolute luma step between neighbouring pixels, overall and across block edges
+    ch, cw = luma.shape
+    l1 = cv2.NORM_L1
+    step = 0.5 * (
+        cv2.norm(luma[:, 1:], luma[:, :-1], l1) / (ch * (cw - 1))
+        + cv2.norm(luma[1:], luma[:-1], l1) / ((ch - 1) * cw)
+    )
+    edge = 0.5 * (
+        cv2.norm(luma[:, _MB::_MB], luma[:, _MB - 1 : -1 : _MB], l1) / (ch * (cols - 1))
+        + cv2.norm(luma[_MB::_MB], luma[_MB - 1 : -1 : _MB], l1) / ((rows - 1) * cw)
+    )
     return bool(step > 0.5 and edge > _BLOCKY_MAX * step)
 
 
@@ -1430,7 +1448,7 @@ class _Tracker:
         same = (
             prev is not None
             and prev.shape == gray.shape
-            and float(cv2.absdiff(prev, gray).mean()) < _FROZEN_DIFF
+            and cv2.norm(prev, gray, cv2.NORM_L1) / gray.size < _FROZEN_DIFF
         )
         self.repeats = self.repeats + 1 if same else 0
         if self.repeats + 1 >= _FROZEN_RUN:
@@ -1577,7 +1595,7 @@ class _Tracker:
                 self.anc[t] = None if face is None else face.anchors
                 if face is not None and self.anc[seg.anchor_frame] is not None and accept.any():
                     idx = np.flatnonzero(accept)
-                    pos, _ = self._prior_positions(seg, sim, face, idx)
+                    pos, _ = self._prior_positions(seg, sim(), face, idx)
                     spread = float(np.median(np.linalg.norm(cur[idx] - pos, axis=1)))
                     if spread > _LANDMARK_TRUST * rp["face_size"]:
                         self.fails["landmarks_distrusted"] += 1
@@ -1585,7 +1603,16 @@ class _Tracker:
                 checked["face"] = face
             return checked["face"]
 
-        sim = self._prior(seg.anchor_pts, fwd, accept)
+        # the frame's global similarity from the chained points, fitted (RANSAC) only on the
+        # frames that need a prior
+        chained = accept.copy()
+        fitted: list[NDArray[np.float64]] = []
+
+        def sim() -> NDArray[np.float64]:
+            if not fitted:
+                fitted.append(self._prior(seg.anchor_pts, fwd, chained))
+            return fitted[0]
+
         # 2. drift correction: LK of each measured point's anchor template from the chained
         #    estimate, kept when close to the chain or clearly better matching
         idx = np.flatnonzero(accept)
@@ -1629,7 +1656,7 @@ class _Tracker:
                 face = face_now()
                 if face is not None:
                     every = np.arange(n)
-                    prior_all, _ = self._prior_positions(seg, sim, face, every)
+                    prior_all, _ = self._prior_positions(seg, sim(), face, every)
                     off = np.linalg.norm(cur - prior_all, axis=1)
                     # only where the map is reliable: inside the face mesh, away from its
                     # edge (the jaw line, where the mesh's own contour slides)
@@ -1642,7 +1669,7 @@ class _Tracker:
         #    with a margin); or the chain agrees with the prediction a few frames in a row
         cand = np.flatnonzero(~prev_ok)
         if cand.size:
-            pred = self._predict(seg, sim, face_now(), cand, cur, accept).astype(np.float32)
+            pred = self._predict(seg, sim(), face_now(), cand, cur, accept).astype(np.float32)
             cur[cand] = pred
             back_in = np.zeros(cand.size, bool)
             for recent in (False, True):
