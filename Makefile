@@ -14,6 +14,9 @@ CORES ?= 2
 CONFIG ?= config/config.yaml
 # Arguments of pytest in `make test` (default: the whole suite as configured in pyproject.toml).
 PYTEST_ARGS ?=
+# pytest-xdist workers of `make test`: one per core. Each test file is one group, the files
+# sharing a session's workflow run one group (tests/conftest.py), the longest groups first.
+TEST_WORKERS ?= $(CORES)
 # GRID: the speaker, the base URL of the corpus record's files (a mirror works the same), and
 # a copy already on disk that is checked and linked instead of downloading.
 SPEAKER ?= s1
@@ -98,7 +101,8 @@ lint: $(STAMP)
 # and oversubscribed BLAS threads made the identification tests several times slower.
 test: $(STAMP)
 	$(BIN)/ruff check .
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest $(PYTEST_ARGS)
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup \
+		--no-loadscope-reorder --durations=25 $(PYTEST_ARGS)
 	$(BIN)/snakemake --lint
 	$(BIN)/snakemake --dry-run --cores 1 --quiet rules
 

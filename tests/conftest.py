@@ -39,3 +39,39 @@ def daisy_dir() -> Path:
     if not d.is_dir():
         pytest.skip(f"DaISy data not found at {d} (CI has it; a user's machine may not)")
     return d
+
+
+#: Test files that share a session fixture's workflow run (tests/workflow/conftest.py): run on
+#: one worker under ``pytest -n`` (``make test``), so that the run is made once.
+SHARED_RUNS = {
+    "test_workflow.py": "tiny_run",
+    "test_reruns.py": "tiny_run",
+    "test_resume.py": "tiny_run",
+    "test_cli_equivalence.py": "tiny_run",
+    "test_datasets.py": "two_datasets",
+    "test_slurm_datasets.py": "two_datasets",
+}
+#: The longest groups first, so that two workers end together (measured with --durations).
+FIRST = ("two_datasets", "tiny_run", "test_readme.py", "test_slurm_harness.py")
+
+
+def pytest_itemcollected(item):
+    """Under pytest-xdist's ``--dist loadgroup`` (``make test``), every test file is one group
+    (its module-scoped fixtures are computed once) and the files of a shared workflow run are
+    one group. Marked here, as each test is collected: before any collection_modifyitems hook
+    (xdist's reads the groups there)."""
+    if item.config.pluginmanager.hasplugin("xdist"):
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group(SHARED_RUNS.get(name, name)))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The longest groups first, so that the workers end together (``--no-loadscope-reorder``
+    keeps this order); the controller takes the order the workers collected."""
+    if getattr(config.option, "numprocesses", None) or hasattr(config, "workerinput"):
+
+        def rank(item):
+            group = SHARED_RUNS.get(item.path.name, item.path.name)
+            return FIRST.index(group) if group in FIRST else len(FIRST)
+
+        items.sort(key=rank)  # stable: the order inside a group is kept

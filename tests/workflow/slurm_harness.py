@@ -17,6 +17,7 @@ and ``apt-get`` are available) and the Python package ``snakemake-executor-plugi
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import functools
 import importlib.util
 import os
@@ -92,14 +93,19 @@ def _install_reason() -> str | None:
             f"{APT_PACKAGE}; install SLURM (slurmctld, slurmd, munge) by hand"
         )
     env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-    for cmd in ([apt, "update", "-q"], [apt, "install", "-y", "-q", APT_PACKAGE]):
-        try:
-            res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-        except subprocess.TimeoutExpired:
-            return f"`{' '.join(cmd)}` did not finish within 600 s"
-        if res.returncode != 0:
-            err = "\n".join(res.stderr.splitlines()[-5:])
-            return f"`{' '.join(cmd)}` failed (exit {res.returncode}): {err}"
+    # one install at a time across processes (pytest -n runs two SLURM test files at once)
+    with open(Path(tempfile.gettempdir()) / "facedyn-slurm-install.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if all(shutil.which(t) for t in REQUIRED_TOOLS):
+            return None  # the other process installed it meanwhile
+        for cmd in ([apt, "update", "-q"], [apt, "install", "-y", "-q", APT_PACKAGE]):
+            try:
+                res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+            except subprocess.TimeoutExpired:
+                return f"`{' '.join(cmd)}` did not finish within 600 s"
+            if res.returncode != 0:
+                err = "\n".join(res.stderr.splitlines()[-5:])
+                return f"`{' '.join(cmd)}` failed (exit {res.returncode}): {err}"
     still = [t for t in REQUIRED_TOOLS if shutil.which(t) is None]
     if still:
         return f"installed {APT_PACKAGE} but {still} are still not on PATH"

@@ -20,6 +20,7 @@ import subprocess
 import threading
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import soundfile as sf
@@ -141,59 +142,83 @@ def _grid_server(grid: Path, root: Path) -> http.server.ThreadingHTTPServer:
     return httpd
 
 
-def test_every_readme_command_runs_on_a_fresh_clone(tmp_path):
-    clone = _fresh_clone(tmp_path / "facedyn")
+COMMANDS = readme_commands((REPO / "README.md").read_text())
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory):
+    """One fresh clone for every command (they build on each other, in the README's order):
+    its folder, the plain environment (no virtualenv on PATH), what was run and not run, and
+    the local GRID server once ``make grid`` has started it."""
+    tmp = tmp_path_factory.mktemp("readme")
+    work = _fresh_clone(tmp / "facedyn")
     env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
     venv_bin = str(REPO / ".venv" / "bin")
     env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if p != venv_bin)
     env["OMP_NUM_THREADS"] = "1"
-    _tiny_demo(clone)
+    _tiny_demo(work)
+    state = SimpleNamespace(
+        path=work, tmp=tmp, env=env, ran=[], not_run=[], failed=None, server=None
+    )
+    yield state
+    if state.server is not None:
+        state.server.shutdown()
+        state.server.server_close()
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_readme_command_runs_on_a_fresh_clone(clone, cmd):
+    if clone.failed is not None:
+        pytest.fail(f"not run: the earlier README command {clone.failed!r} failed")
     grid = SHARED / "data" / "grid" / "s1"
-    server = None
-    ran, not_run = [], []
-    try:
-        for cmd in readme_commands((clone / "README.md").read_text()):
-            extra = {}
-            if cmd in NEEDS_CLUSTER:
-                not_run.append(cmd)
-                continue
-            if cmd == "make demo":
-                extra["CONFIG"] = "tiny.yaml"
-            elif cmd == "make test":
-                extra["PYTEST_ARGS"] = "tests/test_defaults.py -q"
-            elif cmd.endswith("--configfile my.yaml --cores 2"):
-                _own_clips(clone)
-            elif cmd.startswith("make grid"):
-                if not grid.is_dir():
-                    not_run.append(cmd)
-                    continue
-                server = _grid_server(grid, tmp_path / "www")
-                port = server.server_address[1]
-                extra["GRID_URL"] = f"http://127.0.0.1:{port}/records/3625687/files"
-            elif "config/grid.yaml" in cmd:
-                if not (clone / "data/grid/s1").is_dir():
-                    not_run.append(cmd)
-                    continue
-                _tiny_grid(clone)
-            proc = subprocess.run(
-                ["bash", "-c", cmd],
-                cwd=clone,
-                env={**env, **extra},
-                capture_output=True,
-                text=True,
-                timeout=1500,
-            )
-            assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-            ran.append(cmd)
-    finally:
-        if server is not None:
-            server.shutdown()
-            server.server_close()
-    assert (clone / "results/report.html").is_file()  # make demo built the report
-    assert (clone / "me_talking.mp4").stat().st_size > 0
-    assert (clone / "take3.tracks.npz").is_file()
-    unexpected = [c for c in not_run if c not in NEEDS_CLUSTER]
+    extra = {}
+    if cmd in NEEDS_CLUSTER:
+        clone.not_run.append(cmd)
+        pytest.skip(
+            "needs a SLURM cluster (tests/workflow/test_slurm_datasets.py runs the profile)"
+        )
+    if cmd == "make demo":
+        extra["CONFIG"] = "tiny.yaml"
+    elif cmd == "make test":
+        extra["PYTEST_ARGS"] = "tests/test_defaults.py -q"
+    elif cmd.endswith("--configfile my.yaml --cores 2"):
+        _own_clips(clone.path)
+    elif cmd.startswith("make grid"):
+        if not grid.is_dir():
+            clone.not_run.append(cmd)
+            pytest.skip(f"no GRID data at {grid}")
+        clone.server = _grid_server(grid, clone.tmp / "www")
+        port = clone.server.server_address[1]
+        extra["GRID_URL"] = f"http://127.0.0.1:{port}/records/3625687/files"
+    elif "config/grid.yaml" in cmd:
+        if not (clone.path / "data/grid/s1").is_dir():
+            clone.not_run.append(cmd)
+            pytest.skip("make grid did not run (no GRID data)")
+        _tiny_grid(clone.path)
+    clone.failed = cmd  # until it has passed
+    proc = subprocess.run(
+        ["bash", "-c", cmd],
+        cwd=clone.path,
+        env={**clone.env, **extra},
+        capture_output=True,
+        text=True,
+        timeout=1500,
+    )
+    assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    clone.failed = None
+    clone.ran.append(cmd)
+
+
+def test_readme_commands_made_what_the_readme_says(clone):
+    if clone.failed is not None:
+        pytest.fail(f"the README command {clone.failed!r} failed")
+    work = clone.path
+    assert (work / "results/report.html").is_file()  # make demo built the report
+    assert (work / "me_talking.mp4").stat().st_size > 0
+    assert (work / "take3.tracks.npz").is_file()
+    assert (work / "me_live.mp4").stat().st_size > 0
+    unexpected = [c for c in clone.not_run if c not in NEEDS_CLUSTER]
     if unexpected:
-        pytest.skip(f"ran {len(ran)} commands; not run (no GRID data at {grid}): {unexpected}")
-    assert (clone / "data/grid/s1/UNVERIFIED.txt").exists() is False  # all 480 files had sums
-    assert (clone / "results/grid_s1/metrics.tsv").is_file()
+        pytest.skip(f"ran {len(clone.ran)} commands; not run (no GRID data): {unexpected}")
+    assert (work / "data/grid/s1/UNVERIFIED.txt").exists() is False  # all 480 files had sums
+    assert (work / "results/grid_s1/metrics.tsv").is_file()
