@@ -336,13 +336,19 @@ def sound_of(dataset, clip):
     return row["audio"] if row["audio"] else row["video"]
 
 
-def train_inputs(wildcards):
+def train_speech(wildcards):
+    """The training clips' tracks and sounds (what the baselines and the sweep read)."""
     d = ds(wildcards)
     return {
         "tracks": [clip_tracks(d.name, c) for c in d.train],
         "sounds": [sound_of(d.name, c) for c in d.train],
-        "videos": [d.clips.loc[c, "video"] for c in d.train],
     }
+
+
+def train_inputs(wildcards):
+    """The training clips' tracks, sounds and videos (the fit also reads the textures)."""
+    d = ds(wildcards)
+    return {**train_speech(wildcards), "videos": [d.clips.loc[c, "video"] for c in d.train]}
 
 
 def test_inputs(wildcards):

@@ -1,6 +1,6 @@
 rule baselines:
     input:
-        unpack(train_inputs),
+        unpack(train_speech),
         model=rules.fit.output.model,
     output:
         baselines="results/{dataset}/baselines.npz",

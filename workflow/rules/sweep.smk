@@ -7,7 +7,7 @@
 
 rule sweep_point:
     input:
-        unpack(train_inputs),
+        unpack(train_speech),
         unpack(test_inputs),
     output:
         metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
