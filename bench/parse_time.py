@@ -26,15 +26,8 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
-LOCAL_RULES = {
-    "all",
-    "summary_tables",
-    "innovations_figure",
-    "metrics_summary",
-    "evaluation_figures",
-    "sweep_summary",
-    "datasets_summary",
-}
+sys.path.insert(0, str(REPO / "tests" / "workflow"))
+from slurm_harness import local_rules  # noqa: E402 (the workflow's localrules:)
 
 
 def timed(cmd: list[str], repeat: int) -> tuple[float, str]:
@@ -52,7 +45,7 @@ def timed(cmd: list[str], repeat: int) -> tuple[float, str]:
 def plan(text: str) -> tuple[int, int]:
     """(jobs, jobs SLURM gets) of a dry run's job table."""
     counts = {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", text, re.M)}
-    remote = sum(n for k, n in counts.items() if k not in LOCAL_RULES | {"total"})
+    remote = sum(n for k, n in counts.items() if k not in local_rules() | {"total"})
     return counts["total"], remote
 
 

@@ -21,6 +21,7 @@ import fcntl
 import functools
 import importlib.util
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -137,6 +138,17 @@ def slurm_unavailable_reason() -> str | None:
             "`pip install -e .[slurm]`"
         )
     return _install_reason()
+
+
+def local_rules() -> frozenset[str]:
+    """The workflow's ``localrules:`` (workflow/rules/common.smk): the jobs that run on the
+    login node under SLURM, never through sbatch. Read from the rules file, the one place
+    they are listed."""
+    text = (Path(__file__).resolve().parents[2] / "workflow/rules/common.smk").read_text()
+    block = re.search(r"^localrules:\n((?:    \w+,?\n)+)", text, re.M)
+    if block is None:
+        raise RuntimeError("workflow/rules/common.smk has no localrules: block")
+    return frozenset(re.findall(r"\w+", block.group(1)))
 
 
 def local_cluster_overrides(*, mem_mb: int, jobs: int) -> list[str]:

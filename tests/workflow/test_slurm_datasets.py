@@ -29,6 +29,7 @@ from conftest import (
 from slurm_harness import (
     LocalSlurm,
     local_cluster_overrides,
+    local_rules,
     run_snakemake,
     slurm_unavailable_reason,
 )
@@ -46,18 +47,6 @@ def env_with_venv(env: dict) -> dict:
     return dict(env, PATH=f"{bindir}:{env.get('PATH', '')}")
 
 
-#: The workflow's localrules (workflow/rules/common.smk): small jobs on the head node.
-LOCAL_RULES = {
-    "all",
-    "summary_tables",
-    "innovations_figure",
-    "metrics_summary",
-    "evaluation_figures",
-    "sweep_summary",
-    "datasets_summary",
-}
-
-
 def planned_jobs(work: Path, config: Path, env: dict) -> int:
     """Jobs a run of the targets will submit to SLURM, from Snakemake's dry run (its
     localrules run on the head node)."""
@@ -70,7 +59,7 @@ def planned_jobs(work: Path, config: Path, env: dict) -> int:
     assert res.returncode == 0, res.stderr[-3000:]
     counts = dict(re.findall(r"^(\w+)\s+(\d+)$", res.stdout + res.stderr, re.M))
     assert "total" in counts, res.stdout[-3000:]
-    return sum(int(n) for rule, n in counts.items() if rule not in LOCAL_RULES | {"total"})
+    return sum(int(n) for rule, n in counts.items() if rule not in local_rules() | {"total"})
 
 
 def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
