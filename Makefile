@@ -33,7 +33,7 @@ pip-check = out="$$($(BIN)/python -m pip check)"; \
 	bad="$$(printf '%s\n' "$$out" | grep -Ev '$(PIP_CHECK_UNUSED)|^No broken requirements found[.]$$')"; \
 	if [ -n "$$bad" ]; then printf '%s\n' "$$bad"; exit 1; fi; echo "pip check: ok"
 
-# The litert engine of facedyn.landmarks: the runtime (requirements-landmarks-litert.lock) and
+# The litert engine of facedyn.tracking.landmarks: the runtime (requirements-landmarks-litert.lock) and
 # the three models of the mediapipe 0.10.14 wheel (Apache-2.0; its licence is copied beside
 # them), fetched once here, checked against the wheel's SHA-256, extracted into
 # $(VENV)/share/facedyn/models, where facedyn finds them (sys.prefix); nothing at run time.
@@ -64,7 +64,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
 
 # Reinstall only when a lock or the project metadata change (idempotent second run).
-# The facial landmarks (facedyn.landmarks, Apache-2.0 models) come with the install: the
+# The facial landmarks (facedyn.tracking.landmarks, Apache-2.0 models) come with the install: the
 # mediapipe 0.10.14 face mesh where its wheel exists (CPython <= 3.12), else the litert engine
 # (the same models on ai-edge-litert, see litert-install above).
 PY_LT_313 := $(shell $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) -c "import sys; print(int(sys.version_info < (3, 13)))" 2>/dev/null)
@@ -122,14 +122,14 @@ else
 	$(litert-install)
 endif
 	@$(pip-check)
-	$(BIN)/python -c "import sys, facedyn.landmarks as m; print('landmarks:', m.engine()); sys.exit(0 if m.available() else 'no landmark engine works')"
+	$(BIN)/python -c "import sys, facedyn.tracking.landmarks as m; print('landmarks:', m.engine()); sys.exit(0 if m.available() else 'no landmark engine works')"
 
 # The litert engine on any Python (beside mediapipe on <= 3.12, to compare them:
 # FACEDYN_LANDMARKS_ENGINE=litert or LandmarkParams(engine="litert") forces it).
 landmarks-litert: $(STAMP)
 	$(litert-install)
 	@$(pip-check)
-	$(BIN)/python -c "import sys, facedyn.landmarks as m; p = m.LandmarkParams(engine='litert'); print('landmarks:', m.engine(p)); sys.exit(0 if m.available(p) else 'the litert engine does not work')"
+	$(BIN)/python -c "import sys, facedyn.tracking.landmarks as m; p = m.LandmarkParams(engine='litert'); print('landmarks:', m.engine(p)); sys.exit(0 if m.available(p) else 'the litert engine does not work')"
 
 clean:
 	rm -rf results logs .snakemake

@@ -4,10 +4,10 @@ For one dataset of a workflow run (its tracks ``results/{dataset}/clips/{clip}/t
 and the test clips' ``results/{dataset}/test/{clip}/units.tsv``), fits six cumulative variants
 on the workflow's training clips and frames (same split, same config sections, textures off)
 and scores each on the workflow's test parts with the production scoring
-(:func:`facedyn.protocol.evaluate_split` without the baselines, the evaluate section's
+(:func:`facedyn.evaluate.protocol.evaluate_split` without the baselines, the evaluate section's
 parameters, the synthesis seed), each column a mean over the evaluation's units (test clips
 of a split into clips, blocks of a half split) with a 95 % paired-bootstrap interval
-(:class:`facedyn.bootstrap.PairedBootstrap`, the config's resamples and seed):
+(:class:`facedyn.evaluate.bootstrap.PairedBootstrap`, the config's resamples and seed):
 
 0. ``paper``: the paper's steps under the earlier protocol (fitted-offset CV, one-SE order
    rule, no look-ahead, 0.2 s horizon, every innovation in the ICA, uncalibrated samples);
@@ -44,20 +44,16 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from facedyn._evaluation_io import test_part, training_points
 from facedyn._progress import configure_logging, get_logger
-from facedyn.bootstrap import PairedBootstrap
 from facedyn.config import load_clips, schema_path, validate_config
-from facedyn.protocol import evaluate_split
-from facedyn.stages import (
-    _as_evaluate_params,
-    _sweep_choice,
-    as_audio_params,
-    as_fit_params,
-    training_clips,
-)
-from facedyn.synthesis import FitParams, fit_face_model, load_face_model
-from facedyn.tracking import load_tracks
+from facedyn.evaluate.bootstrap import PairedBootstrap
+from facedyn.evaluate.protocol import evaluate_split
+from facedyn.pipeline._common import as_audio_params, as_fit_params
+from facedyn.pipeline._inputs import test_part, training_points
+from facedyn.pipeline.evaluate import _as_evaluate_params
+from facedyn.pipeline.fit import _sweep_choice, training_clips
+from facedyn.synthesis.synthesizer import FitParams, fit_face_model, load_face_model
+from facedyn.tracking.params import load_tracks
 
 log = get_logger("bench.ablation")
 

@@ -1,4 +1,4 @@
-"""Benchmark of facedyn.audio.
+"""Benchmark of facedyn.speech.features.
 
 Default: feature-extraction speed as a multiple of real time for 60 s of 44.1 kHz audio at
 60 fps on one core, and peak memory.
@@ -29,7 +29,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from facedyn.audio import (  # noqa: E402
+from facedyn.speech.features import (  # noqa: E402
     AudioParams,
     AudioPCA,
     estimate_lead,

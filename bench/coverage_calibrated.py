@@ -1,10 +1,10 @@
 """90 % interval coverage of the full model's samples, calibrated starts on and off.
 
-On the synthetic demo clip (``facedyn.demo.make_demo``; its ``truth.npz`` vertices serve as
+On the synthetic demo clip (``facedyn.data.demo.make_demo``; its ``truth.npz`` vertices serve as
 perfect tracks, so this measures the sampler, not the tracker). The first half is cut into
 ``--pieces`` training clips, the second half into as many test clips; each test clip is
 synthesized from its speech alone (``--samples`` full-mode samples) and scored on its
-moving (non-border) vertices with :func:`facedyn.scores.interval_coverage`. Two cases:
+moving (non-border) vertices with :func:`facedyn.evaluate.scores.interval_coverage`. Two cases:
 
 - ``same offset``: every piece is the same recording, so clips share one offset (the
   calibrated start must not widen the intervals where there is nothing to add);
@@ -23,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from facedyn.audio import AudioParams
-from facedyn.demo import make_demo
-from facedyn.media import Audio, read_audio
-from facedyn.scores import interval_coverage
-from facedyn.synthesis import FitParams, Synthesizer, TrainingClip, fit_face_model
-from facedyn.tracking import Tracks
+from facedyn.data.demo import make_demo
+from facedyn.evaluate.scores import interval_coverage
+from facedyn.io.media import Audio, read_audio
+from facedyn.speech.features import AudioParams
+from facedyn.synthesis.synthesizer import FitParams, Synthesizer, TrainingClip, fit_face_model
+from facedyn.tracking.params import Tracks
 
 
 def _tracks(points: np.ndarray, fps: float) -> Tracks:

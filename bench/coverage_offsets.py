@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from facedyn.scores import interval_coverage
+from facedyn.evaluate.scores import interval_coverage
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ the dataset's folder, ``results/{dataset}``). The audio and model
 parameters are the config's (``audio:`` and ``model:``; orders and horizon as given there,
 ``null`` = automatic), exactly what ``facedyn fit`` uses.
 
-1. The training signals: :func:`facedyn.synthesis.fit_face_model` on all the clips (no
+1. The training signals: :func:`facedyn.synthesis.synthesizer.fit_face_model` on all the clips (no
    textures) gives the shape and speech bases; each clip's ``(u, y)`` is then its speech
    through the basis and its shapes through the shape model, the signals ``fit`` identifies.
 2. Fold stability: the clips are split into ``--folds`` folds (clip ``k`` in fold
@@ -42,17 +42,17 @@ import numpy as np
 import yaml
 
 from facedyn._atomic import atomic_path
-from facedyn.audio import AudioParams
-from facedyn.ica import DynamicICA
-from facedyn.media import read_audio
-from facedyn.synthesis import (
+from facedyn.identify.ica import DynamicICA
+from facedyn.io.media import read_audio
+from facedyn.speech.features import AudioParams
+from facedyn.synthesis.synthesizer import (
     FitParams,
     Synthesizer,
     TrainingClip,
     fit_face_model,
     system_estimator,
 )
-from facedyn.tracking import load_tracks
+from facedyn.tracking.params import load_tracks
 
 REPO = Path(__file__).resolve().parents[1]
 

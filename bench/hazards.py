@@ -57,7 +57,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from facedyn.tracking import Tracks, track
+from facedyn.tracking.params import Tracks
+from facedyn.tracking.tracker import track
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))

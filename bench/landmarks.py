@@ -10,18 +10,18 @@ Candidates (each model ships inside a registry package, nothing is downloaded at
   ``face_recognition_models`` sdist (implemented here, class :class:`Dlib`).
 - ``mediapipe`` / ``mediapipe-refine``: the face mesh of ``mediapipe`` 0.10.14 (BlazeFace
   short-range detector + face_landmark.tflite, or the attention mesh
-  face_landmark_with_attention.tflite, inside the wheel), through facedyn.landmarks (the
+  face_landmark_with_attention.tflite, inside the wheel), through facedyn.tracking.landmarks (the
   chosen one, ``refine=True``), reduced to the 68-point semantics (``MESH_TO_68``).
 
 Environment: ``make install landmarks-install bench-install`` (dlib-bin and
 face_recognition_models are in requirements-bench.lock).
 
-Per video (frames read once with :func:`facedyn.media.iter_frames`; every candidate sees the
+Per video (frames read once with :func:`facedyn.io.media.iter_frames`; every candidate sees the
 same frame; times exclude decoding), each candidate runs in two modes:
 
 - ``detect``: a full-frame detection on every frame, then the landmarks;
 - ``track``: the candidate's video mode (dlib: the previous frame's box, re-detected when the
-  fit degrades, see :class:`Dlib`; mediapipe: facedyn.landmarks.LandmarkTracker).
+  fit degrades, see :class:`Dlib`; mediapipe: facedyn.tracking.landmarks.LandmarkTracker).
 
 Measured: the demo clip against its ground truth (inner-lip opening, lip and nose points);
 per real video the face found per frame (both modes), frames/s (detect mode; track mode; and
@@ -48,9 +48,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from facedyn import demo
-from facedyn import landmarks as fl
-from facedyn.media import iter_frames, probe_video
+from facedyn.data import demo
+from facedyn.io.media import iter_frames, probe_video
+from facedyn.tracking import landmarks as fl
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 TALKING = ("anchor_de_20s.mp4", "kitchen_vertical_20s.mp4", "hdtf_katiehill_8s.mp4")
@@ -62,7 +62,8 @@ _ROI_BOX = 100.0  # box side (px) a region is resized to before it is re-detecte
 
 # ------------------------------------------------------------------------- candidates
 class Mediapipe:
-    """facedyn.landmarks (mediapipe 0.10.14 face mesh), with or without the attention mesh."""
+    """facedyn.tracking.landmarks (mediapipe 0.10.14 face mesh), with or without the attention
+    mesh."""
 
     dists = ("mediapipe", "absl-py", "flatbuffers", "protobuf")
 
@@ -377,7 +378,7 @@ def bench_demo(cands: list, emit) -> None:
     lo = np.column_stack([c["x"], c["lower_inner"]])
     tr = demo.project_points(truth, np.vstack([up, lo]))
     true_open = np.linalg.norm(tr[:, 3:] - tr[:, :3], axis=2).mean(1)
-    emit("## Demo clip (ground truth: facedyn.demo seed 0, 640x480, 600 frames)")
+    emit("## Demo clip (ground truth: facedyn.data.demo seed 0, 640x480, 600 frames)")
     emit()
     emit(
         "inner-lip opening against the true opening of the painted mouth (mean of 3 pairs "
@@ -586,7 +587,7 @@ def main() -> None:
         f"| dlib | {size_mb(Dlib.dists):.1f} | {import_seconds('import dlib'):.3f} "
         f"| {import_seconds(sp):.3f} |"
     )
-    mp_import = "from facedyn.landmarks import _solution; _solution()"
+    mp_import = "from facedyn.tracking.landmarks import _solution; _solution()"
     for refine in (False, True):
         mp_load = (
             "import numpy as np; from facedyn import landmarks as fl; fl.detect_landmarks("

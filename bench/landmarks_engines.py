@@ -1,12 +1,12 @@
-"""Benchmark of the two engines of facedyn.landmarks on the talking videos, side by side.
+"""Benchmark of the two engines of facedyn.tracking.landmarks on the talking videos, side by side.
 
 Usage (both engines installed: ``make install landmarks-litert`` on CPython <= 3.12)::
 
     OMP_NUM_THREADS=1 taskset -c 0 python bench/landmarks_engines.py [--out FILE.md] [--stop N]
 
-Engines, each run through :class:`facedyn.landmarks.LandmarkTracker` (video mode) on every
+Engines, each run through :class:`facedyn.tracking.landmarks.LandmarkTracker` (video mode) on every
 frame of ``../shared/data/talking/{anchor_de_20s,kitchen_vertical_20s,hdtf_katiehill_8s}.mp4``
-(frames read with :func:`facedyn.media.iter_frames`, once per engine; times exclude decoding):
+(frames read with :func:`facedyn.io.media.iter_frames`, once per engine; times exclude decoding):
 
 - ``mediapipe`` (the reference): MediaPipe 0.10.14's graph with the attention mesh
   (``refine=True``, 478 points), as the tracker uses it;
@@ -16,8 +16,9 @@ frame of ``../shared/data/talking/{anchor_de_20s,kitchen_vertical_20s,hdtf_katie
   ops.
 
 Per video and engine: frames with a face, the Pearson correlation with the reference of the
-inner-lip opening (:func:`~facedyn.landmarks.inner_lip_opening`) and of the outer-lip opening
-(:func:`~facedyn.landmarks.outer_lip_opening`) over the frames where both found a face, the
+inner-lip opening (:func:`~facedyn.tracking.landmarks.inner_lip_opening`) and of the outer-lip
+opening
+(:func:`~facedyn.tracking.landmarks.outer_lip_opening`) over the frames where both found a face, the
 median distance of the 68 points from the reference's in units of the reference's
 inter-ocular distance (IOD), the mean lip openings in IOD, wall and CPU milliseconds per
 frame after the first (the litert interpreters use one thread; MediaPipe's graph chooses its
@@ -38,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from facedyn import _litert_mesh
-from facedyn import landmarks as fl
-from facedyn.media import iter_frames
+from facedyn.io.media import iter_frames
+from facedyn.tracking import _litert_mesh
+from facedyn.tracking import landmarks as fl
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "talking"
 VIDEOS = ("anchor_de_20s.mp4", "kitchen_vertical_20s.mp4", "hdtf_katiehill_8s.mp4")
@@ -178,7 +179,7 @@ def main() -> None:
         "first frame (s)",
     )
     lines = [
-        "# facedyn.landmarks: the two engines on the talking videos",
+        "# facedyn.tracking.landmarks: the two engines on the talking videos",
         "",
         f"`{args.command}` on CPython {platform.python_version()}, "
         f"{platform.machine()}; mediapipe {md.version('mediapipe')}, "

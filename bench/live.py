@@ -7,7 +7,8 @@ one run, each next to its named peer, the batch path ``facedyn synthesize``:
 
 1. **Compute per frame** (features + step + render) at 640x480 with 200 points: a timing model
    fitted on synthetic 200-point tracks (the mesh of bench/render.py, textures from its texture
-   generator), and the demo model (its own point count). Live: :func:`facedyn.live.run_live`
+   generator), and the demo model (its own point count). Live:
+   :func:`facedyn.synthesis.live.run_live`
    unpaced (the engine's own per-frame clock; MP4 encoding is timed separately). Peer:
    ``Synthesizer.synthesize`` + ``TextureRenderer.render`` of every frame, per frame.
 2. **End-to-end latency**: the demo's 10 s of speech through ``facedyn live --audio WAV`` paced at
@@ -15,7 +16,7 @@ one run, each next to its named peer, the batch path ``facedyn synthesize``:
    with and without ``--out``/``--trajectories``. Delay: from the instant the frame's window
    centre is spoken to the frame written; goal <= half the window + one frame period. Peer: the
    batch path can show frame 0 only after the whole utterance has arrived and been processed.
-3. **Endurance**: ``--minutes`` of synthetic speech (facedyn._speech) paced at real time, with
+3. **Endurance**: ``--minutes`` of synthetic speech (facedyn.data._speech) paced at real time, with
    Y4M, MP4 and trajectories; the live process's RSS is sampled every 5 s; latency and delay per
    minute from the ``--latency-json`` rows; A/V sync: the MP4's video vs sound duration, and the
    drift of the delay (slope, ms per minute). Peer: ``facedyn synthesize --out --trajectories``
@@ -61,12 +62,12 @@ def timing_model(tmp: Path) -> Path:
     from render import mesh, texture  # bench/render.py: the 200-point mesh and the textures
     from scipy.signal import lfilter
 
-    from facedyn._speech import synthesize_speech
-    from facedyn.audio import AudioParams, frame_periodograms
-    from facedyn.media import Audio
-    from facedyn.render import TextureRenderer
-    from facedyn.synthesis import FitParams, TrainingClip, fit_face_model
-    from facedyn.tracking import Tracks
+    from facedyn.data._speech import synthesize_speech
+    from facedyn.io.media import Audio
+    from facedyn.render.texture import TextureRenderer
+    from facedyn.speech.features import AudioParams, frame_periodograms
+    from facedyn.synthesis.synthesizer import FitParams, TrainingClip, fit_face_model
+    from facedyn.tracking.params import Tracks
 
     rng = np.random.default_rng(0)
     fps, rate, T = 60.0, 16000, 1800
@@ -106,9 +107,9 @@ def timing_model(tmp: Path) -> Path:
 # ----------------------------------------------------------------------- 1. compute per frame
 def compute_per_frame(model_path: Path, wav: Path, tmp: Path) -> dict[str, float]:
     """Per frame, ms: the engine's wall clock, and CPU time (thread) of live and batch paths."""
-    from facedyn.live import FileSource, LiveParams, run_live
-    from facedyn.media import read_audio
-    from facedyn.synthesis import Synthesizer, load_face_model
+    from facedyn.io.media import read_audio
+    from facedyn.synthesis.live import FileSource, LiveParams, run_live
+    from facedyn.synthesis.synthesizer import Synthesizer, load_face_model
 
     model = load_face_model(model_path)
     summary = run_live(
@@ -137,7 +138,7 @@ def compute_per_frame(model_path: Path, wav: Path, tmp: Path) -> dict[str, float
             n_live += 1
             s_points.append(p)
     # the warp alone (one texture, no nearest-frame search or JPEG decode), as bench/render.py
-    from facedyn.render import warp_piecewise_affine
+    from facedyn.render.texture import warp_piecewise_affine
 
     r = model.renderer
     k = r.nearest(model.shape.mean_)
@@ -229,7 +230,7 @@ def live_run(model: Path, wav: Path, tmp: Path, name: str, files: bool, sample_e
 
 
 def av_sync(mp4: Path, fps: float) -> dict[str, float]:
-    from facedyn.media import probe_video, read_audio
+    from facedyn.io.media import probe_video, read_audio
 
     info = probe_video(mp4)
     sound = read_audio(mp4)
@@ -297,8 +298,8 @@ def main() -> None:
             raise SystemExit(f"{p} is missing: run `make demo` first.")
     import soundfile as sf
 
-    from facedyn._speech import synthesize_speech
-    from facedyn.synthesis import load_face_model
+    from facedyn.data._speech import synthesize_speech
+    from facedyn.synthesis.synthesizer import load_face_model
 
     demo = load_face_model(DEMO_MODEL)
     lines: list[str] = []

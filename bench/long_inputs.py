@@ -3,13 +3,13 @@
 Usage: .venv/bin/python bench/long_inputs.py [--minutes 1 3 10] [--cache DIR] [--out MD]
        [--no-render]
 
-For each length, the demo clip (facedyn.demo.make_demo, seed 0, 640x480, 60 fps) is generated
+For each length, the demo clip (facedyn.data.demo.make_demo, seed 0, 640x480, 60 fps) is generated
 into ``--cache`` (kept between runs), then every stage runs in its own child process under
 ``/usr/bin/time -v`` so that the peak resident set size (max RSS) is that stage's alone:
 
 1. ``generate``: make_demo(seconds=60 * minutes).
 2. ``track``: ``facedyn track`` (probe + decode + Lucas-Kanade; progress lines on stderr).
-3. ``fit``: facedyn.stages.fit_dataset on the first half of the clip (the paper's split),
+3. ``fit``: facedyn.pipeline.fit.fit_dataset on the first half of the clip (the paper's split),
    with textures (JPEG training frames for the renderer).
 4. ``synthesize``: ``facedyn synthesize --trajectories`` for the whole clip's speech (5 samples).
 5. ``render``: ``facedyn synthesize --out`` (one sample rendered to H.264 + AAC).
@@ -64,7 +64,7 @@ def measure(minutes: float, cache: Path, render: bool) -> dict[str, dict[str, fl
     res: dict[str, dict[str, float]] = {}
     if not video.is_file():
         code = (
-            "from facedyn.demo import make_demo; "
+            "from facedyn.data.demo import make_demo; "
             f"make_demo({str(folder)!r}, seed=0, seconds={60 * minutes}, progress=True)"
         )
         res["generate"] = run_measured([PY, "-c", code], folder / "generate.log")
@@ -77,7 +77,7 @@ def measure(minutes: float, cache: Path, render: bool) -> dict[str, dict[str, fl
     print(f"  track    {res['track']}", flush=True)
     model = folder / "model.npz"
     code = (
-        "from facedyn.stages import fit_dataset; "
+        "from facedyn.pipeline import fit_dataset; "
         f"fit_dataset([{str(tracks)!r}], [{str(wav)!r}], [{str(video)!r}], {str(model)!r}, "
         "split={'kind': 'half', 'train_fraction': 0.5}, audio_params={'lead_ms': 0.0})"
     )

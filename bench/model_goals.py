@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from facedyn.bootstrap import PairedBootstrap
+from facedyn.evaluate.bootstrap import PairedBootstrap
 
 
 def _units(root: Path) -> pd.DataFrame:

@@ -1,4 +1,4 @@
-"""Cost of facedyn._oe.oe_refine on face-sized data: 200 sequences x 75 samples, m = 4
+"""Cost of facedyn.identify._oe.oe_refine on face-sized data: 200 sequences x 75 samples, m = 4
 inputs, p = 20 outputs, n = 8 and 16 states (a random stable system, each clip started at
 rest for its first input, white output noise of 10 % of the output's scale), from a
 perturbed start; both initial-state conventions.
@@ -16,8 +16,8 @@ import warnings
 
 import numpy as np
 
-from facedyn import _subspace as ss
-from facedyn._oe import _Problem, oe_refine
+from facedyn.identify import _subspace as ss
+from facedyn.identify._oe import _Problem, oe_refine
 
 
 def data(rng, n, K, T, m=4, p=20):

@@ -1,9 +1,9 @@
-"""Benchmark of facedyn.render: piecewise-affine warp vs scikit-image, and TextureRenderer.
+"""Benchmark of facedyn.render.texture: piecewise-affine warp vs scikit-image, and TextureRenderer.
 
 Run: ``.venv/bin/python bench/render.py [--frames 300] [--skimage-frames 3]``
 
 Prints, on one core (``cv2.setNumThreads(1)``), at 640x480 with a 200-point mesh:
-- frames/s of :func:`facedyn.render.warp_piecewise_affine` on a moving mesh,
+- frames/s of :func:`facedyn.render.texture.warp_piecewise_affine` on a moving mesh,
 - frames/s of ``skimage.transform.PiecewiseAffineTransform`` + ``skimage.transform.warp``,
 - their ratio and the mean absolute difference of the two images inside the mesh,
 - ms per frame of :meth:`TextureRenderer.render` including the JPEG decode of the texture.
@@ -22,7 +22,12 @@ import numpy as np
 from scipy.spatial import Delaunay
 from skimage.transform import PiecewiseAffineTransform, warp
 
-from facedyn.render import TextureRenderer, rasterize_mesh, triangulate, warp_piecewise_affine
+from facedyn.render.texture import (
+    TextureRenderer,
+    rasterize_mesh,
+    triangulate,
+    warp_piecewise_affine,
+)
 
 H, W = 480, 640
 

@@ -1,4 +1,4 @@
-"""Benchmark facedyn.sysid (both methods) against SIPPY (N4SID, MOESP, CVA, PARSIM-K) and
+"""Benchmark facedyn.identify.sysid (both methods) against SIPPY (N4SID, MOESP, CVA, PARSIM-K) and
 nfoursid on random systems, and on the DaISy records under one declared protocol.
 
 Run:  .venv/bin/python bench/sysid.py [--seeds 5] [--sizes 300 3000 30000] [--no-daisy]
@@ -24,7 +24,7 @@ Metrics (medians over seeds), judged on a fresh record of 5000 samples of the sa
  det_fit  100 (1 - ||yd - yd_hat|| / ||yd - mean||) of the deterministic simulation;
  excess   tr cov(one-step prediction error) / tr cov(e) - 1 (percent), the causal predictor
           from zero initial state, the first 100 samples dropped;
- amari    Amari index of FastICA (facedyn.ica.DynamicICA) on each method's residuals;
+ amari    Amari index of FastICA (facedyn.identify.ica.DynamicICA) on each method's residuals;
  time_s   fit wall time (same run, no memory tracing); peak_mb: tracemalloc peak of a second
           fit on the first seed (not measured for fits over 30 s).
 nfoursid is not run at T = 30000 (it needs ~7 GB and ~2 minutes); a peer taking over 60 s at
@@ -55,11 +55,11 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
-import facedyn.sysid as sysid_mod
-from facedyn import _subspace as ss
+import facedyn.identify.sysid as sysid_mod
 from facedyn._atomic import atomic_path
-from facedyn.ica import DynamicICA, amari_index
-from facedyn.sysid import DecoupledSubspaceID
+from facedyn.identify import _subspace as ss
+from facedyn.identify.ica import DynamicICA, amari_index
+from facedyn.identify.sysid import DecoupledSubspaceID
 
 M, P, N_ORDER, HORIZON, T_FRESH, BURN = 4, 10, 6, 10, 5000, 300
 DAISY = Path(__file__).resolve().parents[2] / "shared" / "data" / "daisy"
@@ -361,7 +361,7 @@ def main(argv=None):
             w = csv.DictWriter(f, list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    text = "# facedyn.sysid vs SIPPY and nfoursid\n\n" + (__doc__ or "") + "\n"
+    text = "# facedyn.identify.sysid vs SIPPY and nfoursid\n\n" + (__doc__ or "") + "\n"
     if rows:
         text += "## Random systems\n\n" + "\n".join(table(rows)) + "\n\n" + "\n".join(notes)
     if drows:

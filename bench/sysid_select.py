@@ -4,7 +4,7 @@ Run:  .venv/bin/python bench/sysid_select.py [--seeds 6]
 Writes bench/results/sysid_select.md (and .csv) and prints the table.
 
 What it chooses, declared before the run:
- 1. the default ``method`` of facedyn.sysid.DecoupledSubspaceID ("paper" = steps 1-5 of the
+ 1. the default ``method`` of facedyn.identify.sysid.DecoupledSubspaceID ("paper" = steps 1-5 of the
     paper's section 4.1, "refined" = those + the prediction-error refinement);
  2. the constant ``ratio`` of the automatic horizon (windows per dimension s (m + p)), among
     2, 4 and 8.
@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-import facedyn.sysid as sysid_mod
-from facedyn import _subspace as ss
+import facedyn.identify.sysid as sysid_mod
 from facedyn._atomic import atomic_path
-from facedyn.sysid import DecoupledSubspaceID
+from facedyn.identify import _subspace as ss
+from facedyn.identify.sysid import DecoupledSubspaceID
 
 RATIOS = (2.0, 4.0, 8.0)
 METHODS = ("paper", "refined")

@@ -58,8 +58,9 @@ import av
 import cv2
 import numpy as np
 
-from facedyn import media
-from facedyn.tracking import TrackingParams, Tracks, track
+from facedyn.io import media
+from facedyn.tracking.params import TrackingParams, Tracks
+from facedyn.tracking.tracker import track
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
@@ -173,7 +174,7 @@ def bench_speed(tmp: Path) -> None:
 #: command imports it anyway, so the modules loaded and their cost are the same.)
 _FIRST_FRAME = r"""
 import runpy, sys, time
-import facedyn.tracking as T
+import facedyn.tracking.tracker as T
 feed, marks = T._Tracker.feed, []
 def timed(self, t, frame):
     feed(self, t, frame)
@@ -209,8 +210,8 @@ def _top_imports(stderr: str, n: int = 8) -> list[tuple[str, float]]:
 
 
 def bench_startup(tmp: Path, repeats: int = 5) -> None:
-    from facedyn import demo
-    from facedyn import landmarks as lmk
+    from facedyn.data import demo
+    from facedyn.tracking import landmarks as lmk
 
     py = sys.executable
     help_s = []
@@ -280,7 +281,7 @@ def bench_startup(tmp: Path, repeats: int = 5) -> None:
 
 # ------------------------------------------------------------------------------ demo
 def bench_demo(tmp: Path, demo_dir: Path | None) -> None:
-    from facedyn import demo
+    from facedyn.data import demo
 
     if demo_dir is not None and (demo_dir / "demo.mp4").is_file():
         video, truth_path = demo_dir / "demo.mp4", demo_dir / "truth.npz"
@@ -373,7 +374,7 @@ def lip_correlation(tr: Tracks, frames_path, series: bool = False) -> dict:
     measured (``measured_frames`` of them). Needs the landmark detector. ``series=True`` also
     returns the per-frame ``series``: (tracked, inner, outer) openings over those ``frames``.
     """
-    from facedyn import landmarks as lmk
+    from facedyn.tracking import landmarks as lmk
 
     if not lmk.available():
         return {}

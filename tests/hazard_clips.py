@@ -1,6 +1,6 @@
 """Hazard recordings built from real clips, with the ground truth of what was done to them.
 
-Every builder reads a frame range of a source video (``facedyn.media.iter_frames``), damages it
+Every builder reads a frame range of a source video (``facedyn.io.media.iter_frames``), damages it
 in one known way, writes the result (H.264 ``yuv420p`` unless said otherwise, one encoder
 thread, so the bytes are the same on every run) and returns a :class:`Hazard`: the path and,
 in frame numbers of the written clip, which frames are garbage, which are frozen, where the
@@ -26,7 +26,7 @@ import av
 import cv2
 import numpy as np
 
-from facedyn import media
+from facedyn.io import media
 
 PathLike = str | os.PathLike[str]
 #: Side of the blocks a broken MPEG/H.264 decode shows (macroblocks).
@@ -417,7 +417,7 @@ def mouth_box(frame: np.ndarray, margin: float = 0.35) -> tuple[int, int, int, i
     """(x, y, w, h) of the mouth: the box of landmarks 48-67 grown by ``margin`` of its width
     on every side when the landmark detector is installed, else the lower third and middle
     half of OpenCV's Haar face box."""
-    from facedyn import landmarks as lmk
+    from facedyn.tracking import landmarks as lmk
 
     if lmk.available():
         lm = lmk.detect_landmarks(frame)

@@ -1,4 +1,5 @@
-"""Tests of facedyn.audio: per-frame periodograms, their PCA u(t), the audio-visual lead."""
+"""Tests of facedyn.speech.features: per-frame periodograms, their PCA u(t), the audio-visual
+lead."""
 
 from __future__ import annotations
 
@@ -8,8 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from facedyn import audio as A
-from facedyn.audio import (
+from facedyn.errors import (
+    AudioFeatureError,
+    AudioTooShortError,
+    ModelFileError,
+    ModelVersionError,
+    NotFittedError,
+)
+from facedyn.speech import features as A
+from facedyn.speech.features import (
     AudioFeatures,
     AudioParams,
     AudioPCA,
@@ -19,20 +27,13 @@ from facedyn.audio import (
     load_audio_features,
     project,
 )
-from facedyn.errors import (
-    AudioFeatureError,
-    AudioTooShortError,
-    ModelFileError,
-    ModelVersionError,
-    NotFittedError,
-)
 
 FPS = 25.0
 BAND_HZ = 8000.0 / 256  # 31.25 Hz per coefficient
 
 
 class _Audio:
-    """Stand-in for facedyn.media.Audio (samples, rate)."""
+    """Stand-in for facedyn.io.media.Audio (samples, rate)."""
 
     def __init__(self, samples, rate):
         self.samples = samples
@@ -278,7 +279,7 @@ def test_audio_pca_full_rank_round_trip_and_standardize(rng):
 
 
 def test_plot_audio_features_is_reproducible(tmp_path, rng):
-    from facedyn.plots import plot_audio_features
+    from facedyn.figures.speech import plot_audio_features
 
     x, _ = _bursty(rng)
     f = extract_features((x, 16000), FPS, 150, AudioParams(lead_ms=0.0), train=(0, 100))
@@ -295,7 +296,7 @@ def test_plot_audio_features_is_reproducible(tmp_path, rng):
 @pytest.mark.parametrize("lead_ms", [0.0, 35.0, -20.0])
 def test_streaming_periodogram_equals_batch(rate, lead_ms, rng):
     """Random chunk sizes, any rate and lead: the stream reproduces the batch features."""
-    from facedyn.audio import StreamingPeriodogram
+    from facedyn.speech.features import StreamingPeriodogram
 
     x = 0.1 * rng.standard_normal(int(rate * 1.53))
     fps = 60.0

@@ -37,6 +37,6 @@ def test_bench_script_imports_resolve(script: Path) -> None:
 
 def test_the_check_sees_a_missing_name(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from facedyn.media import write_wav\n")
-    assert facedyn_imports(bad) == [("facedyn.media", "write_wav")]
-    assert not hasattr(importlib.import_module("facedyn.media"), "write_wav")
+    bad.write_text("def f():\n    from facedyn.io.media import write_wav\n")
+    assert facedyn_imports(bad) == [("facedyn.io.media", "write_wav")]
+    assert not hasattr(importlib.import_module("facedyn.io.media"), "write_wav")

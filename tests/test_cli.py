@@ -49,7 +49,7 @@ def test_data_error_exits_3_with_message_and_no_traceback(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def fitted_demo(tmp_path_factory):
     """A 3 s demo clip fitted from the command line (tracking, features, identification)."""
-    from facedyn.demo import make_demo
+    from facedyn.data.demo import make_demo
 
     work = tmp_path_factory.mktemp("cli")
     clip = make_demo(work / "demo", seed=3, seconds=3)
@@ -81,7 +81,7 @@ def _fit(main, clip, model) -> int:
 
 
 def test_synthesize_writes_mp4_whose_duration_matches_the_audio(fitted_demo, capsys):
-    from facedyn.media import probe_video, read_audio
+    from facedyn.io.media import probe_video, read_audio
 
     work, clip, model = fitted_demo
     out, traj = work / "talk.mp4", work / "talk.npz"
@@ -115,8 +115,8 @@ def test_synthesize_writes_mp4_whose_duration_matches_the_audio(fitted_demo, cap
 def test_track_with_a_model_as_reference_reuses_its_points(fitted_demo):
     import numpy as np
 
-    from facedyn.synthesis import load_face_model
-    from facedyn.tracking import load_tracks
+    from facedyn.synthesis.synthesizer import load_face_model
+    from facedyn.tracking.params import load_tracks
 
     work, clip, model = fitted_demo
     out = work / "again.tracks.npz"
@@ -145,12 +145,12 @@ def test_exit_codes_are_distinct_and_documented(tmp_path, capsys, monkeypatch):
     bad.write_text("tracking:\n  max_pionts: 3\n")
     assert main(["track", "v.mp4", "--out", "t.npz", "--config", str(bad)]) == 2
     assert "tracking.max_pionts" in capsys.readouterr().err
-    import facedyn.stages
+    import facedyn.pipeline.track
 
     def boom(*a, **k):
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr(facedyn.stages, "track_clip", boom)
+    monkeypatch.setattr(facedyn.pipeline.track, "track_clip", boom)
     assert main(["track", "v.mp4", "--out", "t.npz"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and "internal error" in err
@@ -174,7 +174,7 @@ def test_quiet_and_verbose_set_the_log_level(tmp_path, flags, level):
 def test_outputs_say_which_landmark_backend_ran_and_what_was_untracked(tmp_path):
     import json
 
-    from facedyn.stages import _tracking_note
+    from facedyn.pipeline.outputs import _tracking_note
 
     clip = tmp_path / "clips" / "a"
     clip.mkdir(parents=True)

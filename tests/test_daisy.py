@@ -1,4 +1,4 @@
-"""facedyn.sysid on the DaISy benchmark records against the published MOESP figures, under
+"""facedyn.identify.sysid on the DaISy benchmark records against the published MOESP figures, under
 one protocol declared here (and used by ``bench/sysid.py``) for every record.
 
 The protocol (:func:`protocol`): the horizon is the published ``s``; the order is the
@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 from scipy.signal import detrend
 
-from facedyn.sysid import DecoupledSubspaceID
+from facedyn.identify.sysid import DecoupledSubspaceID
 
 pytestmark = pytest.mark.data
 
@@ -72,7 +72,7 @@ def peer_moesp_error(u: np.ndarray, y: np.ndarray, s: int, n: int) -> float:
     horizon ``s``, with the same least-squares initial state and offset."""
     from sippy_unipi import system_identification
 
-    from facedyn import _subspace as ss
+    from facedyn.identify import _subspace as ss
 
     uc, yc = u - u.mean(axis=0), y - y.mean(axis=0)
     with warnings.catch_warnings():

@@ -10,14 +10,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from facedyn.audio import AudioParams
 from facedyn.cli import build_parser
 from facedyn.config import load_schema, schema_path
-from facedyn.protocol import EvaluateParams
-from facedyn.split import SplitParams
-from facedyn.sweep import SweepParams
-from facedyn.synthesis import FitParams, SynthesisParams
-from facedyn.tracking import TrackingParams
+from facedyn.evaluate.protocol import EvaluateParams
+from facedyn.evaluate.split import SplitParams
+from facedyn.identify.orders import SweepParams
+from facedyn.speech.features import AudioParams
+from facedyn.synthesis.synthesizer import FitParams, SynthesisParams
+from facedyn.tracking.params import TrackingParams
 
 REPO = Path(__file__).resolve().parents[1]
 SECTIONS = {

@@ -1,4 +1,4 @@
-"""Tests of facedyn.demo: the synthetic clip's ground truth is what the video shows."""
+"""Tests of facedyn.data.demo: the synthetic clip's ground truth is what the video shows."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from facedyn._speech import synthesize_speech
-from facedyn.demo import DemoTruth, load_truth, make_demo, project_points
+from facedyn.data._speech import synthesize_speech
+from facedyn.data.demo import DemoTruth, load_truth, make_demo, project_points
 from facedyn.errors import DemoError, PointOutsideMeshError
-from facedyn.media import read_audio, read_video
-from facedyn.render import rasterize_mesh, warp_piecewise_affine
+from facedyn.io.media import read_audio, read_video
+from facedyn.render.texture import rasterize_mesh, warp_piecewise_affine
 
 _CACHE: dict[tuple, tuple] = {}
 PSNR_BOUND_DB = 30.0  # H.264 (crf 18) + one bilinear resampling of the decoded frame 0

@@ -1,4 +1,4 @@
-"""Tests of facedyn._figures: files written, reproducible bytes, what is drawn, bad inputs."""
+"""Tests of facedyn.figures: files written, reproducible bytes, what is drawn, bad inputs."""
 
 from __future__ import annotations
 
@@ -9,11 +9,21 @@ import pytest
 from matplotlib.patches import Rectangle
 from matplotlib.quiver import Quiver
 
-from facedyn import _figures as F
-from facedyn import plots
 from facedyn.errors import InvalidSignalError, NotFittedError
-from facedyn.ica import DynamicICA
-from facedyn.render import triangulate
+from facedyn.figures import _style
+from facedyn.figures import speech as fig_speech
+from facedyn.figures import tracking as fig_tracking
+from facedyn.figures.evaluate import (
+    plot_metrics_bars,
+    plot_pit_histograms,
+    plot_score_differences,
+    plot_spectra,
+)
+from facedyn.figures.identify import plot_innovation_histograms, typical_component
+from facedyn.figures.sweep import plot_sweep_heatmap
+from facedyn.figures.synthesis import plot_error_field, plot_filmstrip, plot_point_error_trace
+from facedyn.identify.ica import DynamicICA
+from facedyn.render.texture import triangulate
 
 H, W, L, T = 120, 160, 200, 30
 
@@ -95,29 +105,31 @@ def capture(monkeypatch):
     """Replace save_figure by a recorder; yields the list of captured figures."""
     figs: list = []
     record = lambda fig, path: figs.append(fig)  # noqa: E731
-    monkeypatch.setattr(plots, "save_figure", record)
-    monkeypatch.setattr(F, "save_figure", record)  # the paper's figures save through their own
+    # the paper's figures save through _style._save, the quality-control ones call save_figure
+    monkeypatch.setattr(_style, "save_figure", record)
+    for module in (fig_speech, fig_tracking):
+        monkeypatch.setattr(module, "save_figure", record)
     yield figs
 
 
 def _calls(ica, image, points, film, metrics_table, sweep_table):
     truth, synth = points
     return {
-        "hist": lambda p: F.plot_innovation_histograms(ica, p),
-        "field": lambda p: F.plot_error_field(image, truth, synth, p, frame_index=7, scale=2.0),
-        "trace": lambda p: F.plot_point_error_trace(
+        "hist": lambda p: plot_innovation_histograms(ica, p),
+        "field": lambda p: plot_error_field(image, truth, synth, p, frame_index=7, scale=2.0),
+        "trace": lambda p: plot_point_error_trace(
             np.abs(synth - truth)[:, 0], 25.0, p, point_index=4, others={"gauss": truth[:, 0]}
         ),
-        "film": lambda p: F.plot_filmstrip(path=p, **film),
-        "bars": lambda p: F.plot_metrics_bars(metrics_table, p),
-        "sweep": lambda p: F.plot_sweep_heatmap(sweep_table, p, chosen=(3, 1), facet="u_dim"),
-        "pit": lambda p: F.plot_pit_histograms({"full": np.arange(10) + 3}, p),
-        "spectra": lambda p: F.plot_spectra(
+        "film": lambda p: plot_filmstrip(path=p, **film),
+        "bars": lambda p: plot_metrics_bars(metrics_table, p),
+        "sweep": lambda p: plot_sweep_heatmap(sweep_table, p, chosen=(3, 1), facet="u_dim"),
+        "pit": lambda p: plot_pit_histograms({"full": np.arange(10) + 3}, p),
+        "spectra": lambda p: plot_spectra(
             {"aperture": np.arange(9.0), "velocity": np.arange(9.0)},
             {k: {"truth": 1 / (1 + np.arange(9.0))} for k in ("aperture", "velocity")},
             p,
         ),
-        "scores": lambda p: F.plot_score_differences(_comparison_table(), p),
+        "scores": lambda p: plot_score_differences(_comparison_table(), p),
     }
 
 
@@ -154,7 +166,7 @@ def test_writes_png_and_svg_reproducibly(
 def test_typical_component_is_median_abs_kurtosis(ica):
     k_abs = np.abs(ica.kurtosis_)
     assert np.unique(np.round(k_abs, 6)).size == 5  # the five sources are distinguishable
-    c = F.typical_component(ica)
+    c = typical_component(ica)
     assert k_abs[c] == np.median(k_abs)
     assert 0 < c < 4  # neither the most nor the least non-Gaussian (sorted by |kurtosis|)
 
@@ -164,14 +176,14 @@ def test_typical_component_even_k_is_lower_median():
         sources_ = np.random.default_rng(0).normal(size=(50, 4))
         kurtosis_ = np.array([5.0, -3.0, 0.5, 1.0])
 
-    assert F.typical_component(Fake()) == 3  # |k| sorted: 0.5, 1.0, 3.0, 5.0 -> lower median 1.0
+    assert typical_component(Fake()) == 3  # |k| sorted: 0.5, 1.0, 3.0, 5.0 -> lower median 1.0
 
 
 def test_histogram_default_component_is_typical(tmp_path, ica):
-    c = F.typical_component(ica)
-    F.plot_innovation_histograms(ica, tmp_path / "default.svg")
-    F.plot_innovation_histograms(ica, tmp_path / "explicit.svg", component=c)
-    F.plot_innovation_histograms(ica, tmp_path / "first.svg", component=0)
+    c = typical_component(ica)
+    plot_innovation_histograms(ica, tmp_path / "default.svg")
+    plot_innovation_histograms(ica, tmp_path / "explicit.svg", component=c)
+    plot_innovation_histograms(ica, tmp_path / "first.svg", component=0)
     default = (tmp_path / "default.svg").read_bytes()
     assert default == (tmp_path / "explicit.svg").read_bytes()
     assert default != (tmp_path / "first.svg").read_bytes()
@@ -180,7 +192,7 @@ def test_histogram_default_component_is_typical(tmp_path, ica):
 
 
 def test_histogram_panels_are_densities_with_matching_gaussian(ica, capture):
-    F.plot_innovation_histograms(ica, "unused.png", component=1)
+    plot_innovation_histograms(ica, "unused.png", component=1)
     (fig,) = capture
     k = ica.n_components_
     assert len(fig.axes) == 1 + k
@@ -199,11 +211,11 @@ def test_histogram_panels_are_densities_with_matching_gaussian(ica, capture):
 
 def test_histogram_errors(ica):
     with pytest.raises(NotFittedError, match="fit the DynamicICA"):
-        F.plot_innovation_histograms(DynamicICA(), "x.png")
+        plot_innovation_histograms(DynamicICA(), "x.png")
     with pytest.raises(InvalidSignalError, match=r"component=5 is out of range; it must be < 5"):
-        F.plot_innovation_histograms(ica, "x.png", component=5)
+        plot_innovation_histograms(ica, "x.png", component=5)
     with pytest.raises(InvalidSignalError, match="non-negative integer"):
-        F.plot_innovation_histograms(ica, "x.png", component=1.5)
+        plot_innovation_histograms(ica, "x.png", component=1.5)
 
 
 # --------------------------------------------------------------------------------------
@@ -212,7 +224,7 @@ def test_histogram_errors(ica):
 def test_error_field_arrows_point_from_truth_to_synthesis(image, points, capture):
     truth, synth = points
     assert truth.shape == (200, 2)
-    F.plot_error_field(image, truth, synth, "unused.png", frame_index=11, scale=3.0)
+    plot_error_field(image, truth, synth, "unused.png", frame_index=11, scale=3.0)
     (fig,) = capture
     ax = fig.axes[0]
     (q,) = [c for c in ax.collections if isinstance(c, Quiver)]
@@ -234,7 +246,7 @@ def test_error_field_arrows_point_from_truth_to_synthesis(image, points, capture
 
 def test_error_field_accepts_grey_image(tmp_path, image, points):
     truth, synth = points
-    F.plot_error_field(image[..., 0], truth, synth, tmp_path / "g.png", frame_index=0)
+    plot_error_field(image[..., 0], truth, synth, tmp_path / "g.png", frame_index=0)
     assert (tmp_path / "g.png").stat().st_size > 1000
 
 
@@ -258,12 +270,12 @@ def test_error_field_errors(kwargs, message):
         "frame_index": 0,
     } | kwargs
     with pytest.raises(InvalidSignalError, match=message):
-        F.plot_error_field(**args)
+        plot_error_field(**args)
 
 
 def test_point_error_trace_time_axis_and_baselines(capture):
     e = np.linspace(1.0, 2.0, 50)
-    F.plot_point_error_trace(e, 25.0, "u.png", point_index=3, others={"gaussian": 2 * e})
+    plot_point_error_trace(e, 25.0, "u.png", point_index=3, others={"gaussian": 2 * e})
     (fig,) = capture
     ax = fig.axes[0]
     (l1, l2) = ax.lines
@@ -278,18 +290,18 @@ def test_point_error_trace_time_axis_and_baselines(capture):
 
 def test_point_error_trace_errors():
     with pytest.raises(InvalidSignalError, match=r"errors must be a 1-D array.*average"):
-        F.plot_point_error_trace(np.ones((5, 2)), 25, "x.png", 0)
+        plot_point_error_trace(np.ones((5, 2)), 25, "x.png", 0)
     with pytest.raises(InvalidSignalError, match=r"others\['b'\] has 4 samples"):
-        F.plot_point_error_trace(np.ones(5), 25, "x.png", 0, others={"b": np.ones(4)})
+        plot_point_error_trace(np.ones(5), 25, "x.png", 0, others={"b": np.ones(4)})
     with pytest.raises(InvalidSignalError, match="fps=0 must be a positive"):
-        F.plot_point_error_trace(np.ones(5), 0, "x.png", 0)
+        plot_point_error_trace(np.ones(5), 0, "x.png", 0)
 
 
 # --------------------------------------------------------------------------------------
 # Fig. 4
 # --------------------------------------------------------------------------------------
 def test_filmstrip_layout_and_crop(film, capture):
-    F.plot_filmstrip(path="u.png", **film)
+    plot_filmstrip(path="u.png", **film)
     (fig,) = capture
     n = len(film["frame_indices"])
     assert len(fig.axes) == 1 + 3 * n
@@ -316,11 +328,11 @@ def test_filmstrip_layout_and_crop(film, capture):
 
 
 def test_filmstrip_positional_frames_equal_indexed(tmp_path, film):
-    F.plot_filmstrip(path=tmp_path / "all.svg", **film)
+    plot_filmstrip(path=tmp_path / "all.svg", **film)
     short = dict(film)
     short["rendered_frames"] = [film["rendered_frames"][i] for i in film["frame_indices"]]
     short["actual_frames"] = [film["actual_frames"][i] for i in film["frame_indices"]]
-    F.plot_filmstrip(path=tmp_path / "short.svg", **short)
+    plot_filmstrip(path=tmp_path / "short.svg", **short)
     assert (tmp_path / "all.svg").read_bytes() == (tmp_path / "short.svg").read_bytes()
 
 
@@ -340,21 +352,21 @@ def test_filmstrip_positional_frames_equal_indexed(tmp_path, film):
 )
 def test_filmstrip_errors(film, change, message):
     with pytest.raises(InvalidSignalError, match=message):
-        F.plot_filmstrip(path="never.png", **(film | change))
+        plot_filmstrip(path="never.png", **(film | change))
 
 
 def test_filmstrip_frame_sizes_must_agree(film):
     frames = list(film["actual_frames"])
     frames[12] = np.zeros((H + 2, W, 3), np.uint8)
     with pytest.raises(InvalidSignalError, match="same \\(height, width\\)"):
-        F.plot_filmstrip(path="never.png", **(film | {"actual_frames": frames}))
+        plot_filmstrip(path="never.png", **(film | {"actual_frames": frames}))
 
 
 # --------------------------------------------------------------------------------------
 # evaluation figures
 # --------------------------------------------------------------------------------------
 def test_metrics_bars_heights_and_labels(metrics_table, capture):
-    F.plot_metrics_bars(metrics_table, "u.png")
+    plot_metrics_bars(metrics_table, "u.png")
     (fig,) = capture
     ax1, ax2 = fig.axes
     np.testing.assert_allclose([b.get_height() for b in ax1.patches], [2.1, 2.4, 3.3])
@@ -367,18 +379,18 @@ def test_metrics_bars_heights_and_labels(metrics_table, capture):
 
 def test_metrics_bars_method_column_and_errors(capture):
     t = pd.DataFrame({"method": ["a", "b"], "score": [1.0, -0.5]})
-    F.plot_metrics_bars(t, "u.png", metrics=["score"])
+    plot_metrics_bars(t, "u.png", metrics=["score"])
     assert [x.get_text() for x in capture[0].axes[0].get_xticklabels()] == ["a", "b"]
     with pytest.raises(InvalidSignalError, match=r"no column\(s\) \['rmse_px'\].*available"):
-        F.plot_metrics_bars(t, "u.png", metrics=("rmse_px",))
+        plot_metrics_bars(t, "u.png", metrics=("rmse_px",))
     with pytest.raises(InvalidSignalError, match="metrics is empty"):
-        F.plot_metrics_bars(t, "u.png", metrics=())
+        plot_metrics_bars(t, "u.png", metrics=())
     with pytest.raises(InvalidSignalError, match=r"must be a pandas\.DataFrame"):
-        F.plot_metrics_bars({"score": [1]}, "u.png", metrics=("score",))
+        plot_metrics_bars({"score": [1]}, "u.png", metrics=("score",))
 
 
 def test_sweep_heatmap_cells_and_chosen_box(sweep_table, capture):
-    F.plot_sweep_heatmap(sweep_table, "u.png", chosen={2: (3, 0), 4: (2, 1)}, facet="u_dim")
+    plot_sweep_heatmap(sweep_table, "u.png", chosen={2: (3, 0), 4: (2, 1)}, facet="u_dim")
     (fig,) = capture
     panels = [a for a in fig.axes if a.images]
     assert len(panels) == 2
@@ -398,24 +410,24 @@ def test_sweep_heatmap_cells_and_chosen_box(sweep_table, capture):
 
 def test_sweep_heatmap_missing_cells_and_errors(sweep_table, capture):
     one = sweep_table[sweep_table.u_dim == 2].iloc[:-1]
-    F.plot_sweep_heatmap(one, "u.png")
+    plot_sweep_heatmap(one, "u.png")
     grid = capture[0].axes[0].images[0].get_array()
     assert np.ma.is_masked(grid) and grid.mask.sum() == 1 and grid.mask[-1, -1]
     with pytest.raises(InvalidSignalError, match=r"rows sharing a grid cell .* facet"):
-        F.plot_sweep_heatmap(sweep_table, "u.png")
+        plot_sweep_heatmap(sweep_table, "u.png")
     with pytest.raises(InvalidSignalError, match="not on the grid"):
-        F.plot_sweep_heatmap(one, "u.png", chosen=(9, 9))
+        plot_sweep_heatmap(one, "u.png", chosen=(9, 9))
     with pytest.raises(InvalidSignalError, match=r"no column\(s\) \['u'\]"):
-        F.plot_sweep_heatmap(one, "u.png", facet="u")
+        plot_sweep_heatmap(one, "u.png", facet="u")
     bad = one.assign(n_det=one.n_det.astype(float).where(one.index != one.index[0], np.nan))
     with pytest.raises(InvalidSignalError, match=r"column 'n_det' .* NaN/Inf"):
-        F.plot_sweep_heatmap(bad, "u.png")
+        plot_sweep_heatmap(bad, "u.png")
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path, points):
     truth, synth = points
     with pytest.raises(InvalidSignalError):
-        F.plot_error_field(np.zeros((5, 5, 3), np.uint8), truth, synth[:3], tmp_path / "f.png", 0)
+        plot_error_field(np.zeros((5, 5, 3), np.uint8), truth, synth[:3], tmp_path / "f.png", 0)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -440,7 +452,7 @@ def _comparison_table() -> pd.DataFrame:
 
 
 def test_pit_histograms_are_densities(capture):
-    F.plot_pit_histograms({"full": np.full(10, 5), "gaussian": np.arange(10) + 1}, "p.png")
+    plot_pit_histograms({"full": np.full(10, 5), "gaussian": np.arange(10) + 1}, "p.png")
     (fig,) = capture
     ax = fig.axes[0]
     heights = [b.get_height() for b in ax.patches]
@@ -448,15 +460,15 @@ def test_pit_histograms_are_densities(capture):
     assert "TV from uniform 0.000" in ax.get_title()
     assert len(fig.axes) == 2
     with pytest.raises(InvalidSignalError, match="no sampled method"):
-        F.plot_pit_histograms({}, "p.png")
+        plot_pit_histograms({}, "p.png")
     with pytest.raises(InvalidSignalError, match="non-negative bin counts"):
-        F.plot_pit_histograms({"full": np.zeros(10)}, "p.png")
+        plot_pit_histograms({"full": np.zeros(10)}, "p.png")
 
 
 def test_spectra_draw_truth_first_and_skip_undefined(capture):
     f = np.linspace(0, 12.5, 17)
     psd = {"truth": 1 / (1 + f), "full": 2 / (1 + f), "mean_shape": np.zeros(17)}
-    F.plot_spectra({"aperture": f, "velocity": f}, {"aperture": psd, "velocity": psd}, "s.png")
+    plot_spectra({"aperture": f, "velocity": f}, {"aperture": psd, "velocity": psd}, "s.png")
     (fig,) = capture
     labels = [ln.get_label() for ln in fig.axes[0].lines]
     assert labels == ["truth", "full"]  # the motionless method has no log spectrum
@@ -464,21 +476,21 @@ def test_spectra_draw_truth_first_and_skip_undefined(capture):
 
 
 def test_score_differences_show_intervals(capture):
-    F.plot_score_differences(_comparison_table(), "d.png")
+    plot_score_differences(_comparison_table(), "d.png")
     (fig,) = capture
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["gaussian", "deterministic"]
     assert "lower is better" in ax.get_title()
     assert "higher is better" in fig.axes[1].get_title()
     with pytest.raises(InvalidSignalError, match="none of the metrics"):
-        F.plot_score_differences(_comparison_table(), "d.png", metrics=("rmse_px",))
+        plot_score_differences(_comparison_table(), "d.png", metrics=("rmse_px",))
 
 
 def test_point_error_trace_draws_unmeasured_frames_as_gaps(capture):
     e = np.linspace(1.0, 2.0, 50)
     e[10:20] = np.nan
-    F.plot_point_error_trace(e, 25.0, "u.png", point_index=3)
+    plot_point_error_trace(e, 25.0, "u.png", point_index=3)
     (fig,) = capture
     assert "mean 1.5" in fig.axes[0].get_legend().get_texts()[0].get_text()
     with pytest.raises(InvalidSignalError, match="NaN"):
-        F.plot_point_error_trace(np.full(5, np.nan), 25.0, "u.png", 0)
+        plot_point_error_trace(np.full(5, np.nan), 25.0, "u.png", 0)

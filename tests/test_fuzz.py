@@ -21,8 +21,8 @@ import pytest
 import soundfile as sf
 
 from facedyn.cli import main
-from facedyn.demo import make_demo
-from facedyn.media import Audio, write_video
+from facedyn.data.demo import make_demo
+from facedyn.io.media import Audio, write_video
 
 N_CASES = 200  # per reader
 CASE_SECONDS = 20  # per-case limit (a hang, not a timing assertion)

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from facedyn.cli import main
+from facedyn.data.grid import fetch_speaker, read_sums
 from facedyn.errors import ChecksumError, DownloadError
-from facedyn.grid import fetch_speaker, read_sums
 
 CLIPS = {"bbaf2n": b"video one " * 500, "bgaa1a": b"video two " * 700}
 

@@ -25,7 +25,7 @@ from hazard_clips import (
     rotated,
 )
 
-from facedyn import media
+from facedyn.io import media
 
 SHARED = Path(os.environ.get("FACEDYN_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 pytestmark = pytest.mark.data

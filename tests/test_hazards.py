@@ -30,8 +30,9 @@ from hazard_clips import (
     rotated,
 )
 
-from facedyn import landmarks
-from facedyn.tracking import Tracks, track
+from facedyn.tracking import landmarks
+from facedyn.tracking.params import Tracks
+from facedyn.tracking.tracker import track
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
@@ -67,7 +68,7 @@ def check_lips(r: float, floor: float) -> None:
 def same_as_clean_start(tr: Tracks, path: Path, first: int, tmp: Path) -> None:
     """The tracks of a clip with a broken start, from its first clean frame on, are those of
     the same decoded frames tracked on their own (the hazard costs nothing), points and lips."""
-    from facedyn import media
+    from facedyn.io import media
 
     tail = list(media.iter_frames(path))[first:]
     alone = track(tail)

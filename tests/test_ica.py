@@ -1,4 +1,5 @@
-"""Tests of facedyn.ica: recovery of known mixtures, the density sampler, Ljung-Box, errors."""
+"""Tests of facedyn.identify.ica: recovery of known mixtures, the density sampler, Ljung-Box,
+errors."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from facedyn.errors import (
     InvalidSignalError,
     NotFittedError,
 )
-from facedyn.ica import DynamicICA, amari_index, ljung_box, robust_outliers
+from facedyn.identify.ica import DynamicICA, amari_index, ljung_box, robust_outliers
 
 T = 5000
 

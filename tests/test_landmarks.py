@@ -1,4 +1,5 @@
-"""facedyn.landmarks: geometry on synthetic landmark sets with known answers; the detector on
+"""facedyn.tracking.landmarks: geometry on synthetic landmark sets with known answers; the detector
+on
 the demo clip (astronaut photograph, true mouth motion) and, where ../shared is present, on the
 real videos. Detector tests skip when the optional backend (make landmarks-install) is absent.
 """
@@ -16,8 +17,8 @@ import pytest
 from matplotlib.path import Path as MplPath
 from scipy.spatial import Delaunay
 
-from facedyn import landmarks as fl
 from facedyn.errors import LandmarkBackendMissingError, LandmarkInputError
+from facedyn.tracking import landmarks as fl
 
 
 # ------------------------------------------------------------------ synthetic landmark sets
@@ -383,15 +384,15 @@ def test_small_faces_are_found_in_windows_and_followed(backend, astronaut):
 
 @pytest.fixture(scope="module")
 def demo_clip(tmp_path_factory):
-    from facedyn import demo
+    from facedyn.data import demo
 
     clip = demo.make_demo(tmp_path_factory.mktemp("demo"), seed=0, seconds=4.0)
     return clip, demo.load_truth(clip.truth)
 
 
 def test_demo_clip_lip_opening_follows_the_true_mouth(backend, demo_clip):
-    from facedyn import demo
-    from facedyn.media import iter_frames
+    from facedyn.data import demo
+    from facedyn.io.media import iter_frames
 
     clip, truth = demo_clip
     lms = list(backend.track_landmarks(iter_frames(clip.video)))
@@ -414,8 +415,8 @@ def test_demo_clip_lip_opening_follows_the_true_mouth(backend, demo_clip):
 
 def test_demo_clip_registration_follows_the_true_mesh(backend, demo_clip):
     """Frame 0 points mapped into frame t by the landmark maps, against the true motion."""
-    from facedyn import demo
-    from facedyn.media import iter_frames
+    from facedyn.data import demo
+    from facedyn.io.media import iter_frames
 
     clip, truth = demo_clip
     frames = list(itertools.islice(iter_frames(clip.video), 0, None, 6))
@@ -459,7 +460,7 @@ def talking_dir():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TALKING))
 def test_real_videos_face_found_and_lip_range(backend, talking_dir, name):
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     lms = list(backend.track_landmarks(iter_frames(talking_dir / name)))
     keep = np.setdiff1d(np.arange(len(lms)), TALKING[name])
@@ -482,7 +483,7 @@ def test_kitchen_tracker_follows_the_jump_cuts(backend, talking_dir):
     At the cut before frame 432 the face jumps by 0.29 inter-ocular distances (measured with
     detect_landmarks); the tracker must follow it, not stay behind.
     """
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     path = talking_dir / "kitchen_vertical_20s.mp4"
     prev = None
@@ -503,7 +504,7 @@ def test_kitchen_tracker_follows_the_jump_cuts(backend, talking_dir):
 
 @pytest.mark.data
 def test_grid_clips_face_found(backend, grid_dir):
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     for path in sorted(grid_dir.glob("*.mpg"))[:3]:
         lms = list(backend.track_landmarks(iter_frames(path)))

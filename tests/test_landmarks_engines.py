@@ -1,4 +1,5 @@
-"""facedyn.landmarks engines: the litert engine's numpy parts against known answers, the engine
+"""facedyn.tracking.landmarks engines: the litert engine's numpy parts against known answers, the
+engine
 choice and its errors, and whichever engines are installed on the demo clip (true mouth motion)
 and on the first frames of a real video (skipped when no engine or ../shared is absent).
 """
@@ -15,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facedyn import _litert_mesh as lm
-from facedyn import landmarks as fl
 from facedyn.errors import LandmarkBackendMissingError, LandmarkInputError
+from facedyn.tracking import _litert_mesh as lm
+from facedyn.tracking import landmarks as fl
 
 
 # ------------------------------------------------------------------ the numpy parts
@@ -178,8 +179,8 @@ def _params(engine: str) -> fl.LandmarkParams:
 
 @pytest.fixture(scope="module")
 def demo_clip(tmp_path_factory):
-    from facedyn import demo
-    from facedyn.media import iter_frames
+    from facedyn.data import demo
+    from facedyn.io.media import iter_frames
 
     clip = demo.make_demo(tmp_path_factory.mktemp("demo"), seed=0, seconds=4.0)
     truth = demo.load_truth(clip.truth)
@@ -219,7 +220,7 @@ def test_installed_engine_follows_the_demo_mouth(engine, demo_clip):
 
 @pytest.fixture(scope="module")
 def anchor_frames():
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     shared = Path(os.environ.get("FACEDYN_SHARED", Path(__file__).resolve().parents[2] / "shared"))
     path = shared / "data" / "talking" / "anchor_de_20s.mp4"

@@ -26,13 +26,13 @@ from test_model import _rewrite
 from test_synthesis import FPS, _dataset, _speech
 
 from facedyn import errors
-from facedyn._live_out import LatencyLog, _Series
-from facedyn.audio import StreamingPeriodogram
 from facedyn.cli import main
-from facedyn.live import FileSource, LiveParams, PcmSource, run_live
-from facedyn.media import Audio, probe_video, read_audio
-from facedyn.render import TextureRenderer
-from facedyn.synthesis import FitParams, Synthesizer, TrainingClip, fit_face_model
+from facedyn.io.media import Audio, probe_video, read_audio
+from facedyn.render.texture import TextureRenderer
+from facedyn.speech.features import StreamingPeriodogram
+from facedyn.synthesis._live_out import LatencyLog, _Series
+from facedyn.synthesis.live import FileSource, LiveParams, PcmSource, run_live
+from facedyn.synthesis.synthesizer import FitParams, Synthesizer, TrainingClip, fit_face_model
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -41,7 +41,7 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     """A small fitted model (24 points, 400x400 frames) with textures, saved to disk."""
-    from facedyn.audio import AudioParams
+    from facedyn.speech.features import AudioParams
 
     rng = np.random.default_rng(7)
     tracks, audio = _dataset(rng, T=900)

@@ -1,4 +1,4 @@
-"""facedyn.lookahead: the look-ahead, horizon and n_det chosen together by leave-clips-out
+"""facedyn.identify.lookahead: the look-ahead, horizon and n_det chosen together by leave-clips-out
 cross-validation recover a known look-ahead, and the candidates are what the docs say."""
 
 from __future__ import annotations
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from facedyn.audio import AudioParams, frame_periodograms
-from facedyn.lookahead import horizon_candidates, lead_candidates
-from facedyn.media import Audio
-from facedyn.synthesis import FitParams, TrainingClip, fit_face_model
-from facedyn.tracking import Tracks
+from facedyn.identify.lookahead import horizon_candidates, lead_candidates
+from facedyn.io.media import Audio
+from facedyn.speech.features import AudioParams, frame_periodograms
+from facedyn.synthesis.synthesizer import FitParams, TrainingClip, fit_face_model
+from facedyn.tracking.params import Tracks
 
 FPS = 25.0
 RATE = 16000

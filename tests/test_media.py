@@ -1,4 +1,4 @@
-"""Tests of facedyn.media: round trips with known content, the GRID clips, every named error."""
+"""Tests of facedyn.io.media: round trips with known content, the GRID clips, every named error."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from facedyn.errors import (
     NotAMediaFileError,
     NoVideoStreamError,
 )
-from facedyn.media import (
+from facedyn.io.media import (
     Audio,
     VideoInfo,
     iter_frames,

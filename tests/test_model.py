@@ -1,4 +1,4 @@
-"""Tests of facedyn.model: exact round trips, load errors, and a mutation fuzz."""
+"""Tests of facedyn.io.modelfile: exact round trips, load errors, and a mutation fuzz."""
 
 from __future__ import annotations
 
@@ -20,8 +20,8 @@ from facedyn.errors import (
     ModelSerializationError,
     ModelVersionError,
 )
-from facedyn.ica import DynamicICA
-from facedyn.model import (
+from facedyn.identify.ica import DynamicICA
+from facedyn.io.modelfile import (
     FORMAT_VERSION,
     FacedynModel,
     load_model,
@@ -169,10 +169,10 @@ def test_round_trip_plain_estimator_and_extras(saved, model, rng):
 def test_header_contents(saved):
     h = _header(saved)
     assert h["format"] == "facedyn-model" and h["format_version"] == FORMAT_VERSION == 2
-    assert h["components"]["ica"]["class"] == "facedyn.ica.DynamicICA"
+    assert h["components"]["ica"]["class"] == "facedyn.identify.ica.DynamicICA"
     assert h["metadata"]["input_hashes"]["clip"] == "ab" * 32
     assert isinstance(h["facedyn_version"], str)
-    for name in ("facedyn.sysid.DecoupledSubspaceID", "facedyn.shape.ShapePCA"):
+    for name in ("facedyn.identify.sysid.DecoupledSubspaceID", "facedyn.identify.shape.ShapePCA"):
         assert name in registered_components()
 
 
@@ -364,7 +364,7 @@ def test_header_fuzz(saved, tmp_path, seed):
 
 def test_lazily_registered_shape_model_round_trip(tmp_path, rng):
     """A facedyn class on the lazy allow-list (imported by path on load) round-trips."""
-    shape = pytest.importorskip("facedyn.shape")
+    shape = pytest.importorskip("facedyn.identify.shape")
     pts = rng.normal(size=(30, 5, 2)) * 5 + 100
     pca = shape.ShapePCA(n_components=3).fit(pts)
     path = tmp_path / "shape.npz"

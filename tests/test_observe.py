@@ -1,4 +1,4 @@
-"""Tests of facedyn.observe: the observed-start filter on a known system."""
+"""Tests of facedyn.synthesis.observe: the observed-start filter on a known system."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from facedyn.errors import InvalidSignalError
-from facedyn.observe import estimate_start, masked_shape_coordinates, observed_start_y
+from facedyn.synthesis.observe import estimate_start, masked_shape_coordinates, observed_start_y
 
 
 def _system(rng, n=2, ns=2, m=2, p=4, r=0.01):

@@ -1,4 +1,4 @@
-"""facedyn._oe.oe_refine (output-error refinement of the deterministic subsystem) and
+"""facedyn.identify._oe.oe_refine (output-error refinement of the deterministic subsystem) and
 DecoupledSubspaceID(method="oe"): recovery of a known system, exact gradients, never worse
 than the start, the rest-state convention, bad inputs."""
 
@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facedyn import _subspace as ss
-from facedyn._oe import OEResult, _Problem, oe_refine
 from facedyn.errors import InvalidSignalError
-from facedyn.model import FacedynModel, load_model, save_model
-from facedyn.sysid import METHODS, DecoupledSubspaceID
+from facedyn.identify import _subspace as ss
+from facedyn.identify._oe import OEResult, _Problem, oe_refine
+from facedyn.identify.sysid import METHODS, DecoupledSubspaceID
+from facedyn.io.modelfile import FacedynModel, load_model, save_model
 
 N, M, P = 4, 2, 3
 

@@ -105,7 +105,9 @@ def test_summary_line_counts_steps_when_not_a_terminal():
 def test_importing_facedyn_switches_no_matplotlib_backend():
     code = (
         "import sys, matplotlib; before = matplotlib.rcParams._get_backend_or_none(); "
-        "import facedyn.plots, facedyn.stages, facedyn._figures, facedyn.cli; "
+        "import importlib, pkgutil, facedyn; "
+        "[importlib.import_module(m.name) for m in pkgutil.walk_packages(facedyn.__path__, "
+        "'facedyn.') if not m.name.endswith(('__main__', 'landmarks', '_litert_mesh', 'live'))]; "
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'; "
         "assert matplotlib.rcParams._get_backend_or_none() == before"
     )

@@ -1,4 +1,4 @@
-"""Tests of facedyn.render: warp a known mesh, compare with OpenCV and scikit-image."""
+"""Tests of facedyn.render.texture: warp a known mesh, compare with OpenCV and scikit-image."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from scipy.spatial import Delaunay
 from skimage.transform import PiecewiseAffineTransform, warp
 
 from facedyn.errors import NotFittedError, RenderError
-from facedyn.render import (
+from facedyn.render.texture import (
     TextureRenderer,
     rasterize_mesh,
     triangulate,
@@ -305,7 +305,7 @@ def test_renderer_errors(rng):
 
 
 def test_renderer_survives_a_model_file(rng, tmp_path):
-    from facedyn.model import FacedynModel, load_model, save_model
+    from facedyn.io.modelfile import FacedynModel, load_model, save_model
 
     _, _, _, shapes, frames = training_set(rng, n=3)
     r = TextureRenderer(feather_px=2.0, jpeg_quality=85).fit(shapes, frames)

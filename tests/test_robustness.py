@@ -25,10 +25,10 @@ import yaml
 from facedyn import errors
 from facedyn.cli import build_parser, main
 from facedyn.config import load_clips, validate_config
-from facedyn.demo import make_demo
+from facedyn.data.demo import make_demo
 from facedyn.errors import EXIT_DATA
-from facedyn.media import Audio, read_audio, read_video, write_video
-from facedyn.tracking import load_tracks
+from facedyn.io.media import Audio, read_audio, read_video, write_video
+from facedyn.tracking.params import load_tracks
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEMAS = REPO / "workflow" / "schemas"
@@ -420,7 +420,9 @@ def test_config_bad_order(key, value):
     assert f"'model.{key}'" in str(exc.value) and "my.yaml" in str(exc.value)
 
 
-@pytest.mark.filterwarnings("ignore::facedyn.sysid.StabilizationWarning")  # at the largest order
+@pytest.mark.filterwarnings(
+    "ignore::facedyn.identify.sysid.StabilizationWarning"
+)  # at the largest order
 def test_orders_too_large_for_the_data_name_the_largest_that_fits(demo, tmp_path, capsys):
     clip = demo[0]
     out = tmp_path / "model.npz"
@@ -503,7 +505,7 @@ def test_a_large_face_is_tracked_at_a_working_scale_and_returned_at_full_size(de
     """A close-up (the demo face 2.5 times larger, ~550 px) is tracked in frames scaled down to
     a ~360 px face; its tracks come back in full-frame px and follow the same points as the
     tracks of the original-size clip."""
-    from facedyn.tracking import track
+    from facedyn.tracking.tracker import track
 
     _, frames, _info, _ = demo
     small = track(list(frames[:40]))

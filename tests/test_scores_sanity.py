@@ -1,7 +1,7 @@
 """Sanity triple of every evaluation column on real GRID tracks.
 
-Three "methods" are scored by the production scoring path (:func:`facedyn.protocol.
-score_methods`, the scoring half of :func:`~facedyn.protocol.evaluate_split`) against the
+Three "methods" are scored by the production scoring path (:func:`facedyn.evaluate.protocol.
+score_methods`, the scoring half of :func:`~facedyn.evaluate.protocol.evaluate_split`) against the
 tracked truth of two GRID s1 test clips, with the mean shape of a third clip as the
 training set:
 
@@ -14,7 +14,7 @@ training set:
      and (iii) share the clip's offset and differ in the motion only), must score no better
      than the constant on the scores of correspondence.
 
-:data:`RULES` gives the rule of every column of :data:`facedyn.protocol.COLUMNS` (a new
+:data:`RULES` gives the rule of every column of :data:`facedyn.evaluate.protocol.COLUMNS` (a new
 column without one fails :func:`test_every_column_has_a_sanity_rule`).
 """
 
@@ -25,8 +25,8 @@ import math
 import numpy as np
 import pytest
 
-from facedyn import protocol
-from facedyn.protocol import COLUMNS, EvaluateParams, score_methods
+from facedyn.evaluate import protocol
+from facedyn.evaluate.protocol import COLUMNS, EvaluateParams, score_methods
 
 pytestmark = [pytest.mark.data, pytest.mark.slow]
 
@@ -90,7 +90,7 @@ RULES: dict[str, tuple[str, str]] = {
 @pytest.fixture(scope="module")
 def grid_tracks(grid_dir):
     """Three GRID s1 clips tracked with one point set (75 frames each, ~4 s per clip)."""
-    from facedyn.tracking import track
+    from facedyn.tracking.tracker import track
 
     clips = sorted(grid_dir.glob("*.mpg"))[:3]
     ref = track(clips[0])
@@ -98,8 +98,8 @@ def grid_tracks(grid_dir):
 
 
 def _part(clip, tracks, lips):
-    from facedyn._evaluation_io import landmark_opening
-    from facedyn.media import read_audio
+    from facedyn.io.media import read_audio
+    from facedyn.pipeline._inputs import landmark_opening
 
     pts = tracks.points.astype(np.float64)
     T = pts.shape[0]
@@ -113,8 +113,8 @@ def _part(clip, tracks, lips):
 @pytest.fixture(scope="module")
 def triples(grid_tracks):
     """The evaluation table of each test clip with the rows truth, constant and other."""
-    from facedyn._evaluation_io import as_68
-    from facedyn.metrics import lip_points
+    from facedyn.evaluate.metrics import lip_points
+    from facedyn.pipeline._inputs import as_68
 
     clips, tracks = grid_tracks
     train = tracks[0].points.astype(np.float64)

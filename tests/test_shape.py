@@ -1,4 +1,4 @@
-"""Tests of facedyn.shape: the shape PCA of eq. (2), s(t) = s_mean + W y(t)."""
+"""Tests of facedyn.identify.shape: the shape PCA of eq. (2), s(t) = s_mean + W y(t)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import subspace_angles
 
 from facedyn.errors import InvalidSignalError, NotFittedError
-from facedyn.shape import ShapePCA
+from facedyn.identify.shape import ShapePCA
 
 
 def _low_rank_shapes(rng, n_frames=200, n_points=20, rank=3, noise=0.0):

@@ -10,7 +10,7 @@ import pytest
 from scipy import stats
 
 from facedyn.errors import InvalidSignalError
-from facedyn.summary import ACROSS, COLUMNS, across_datasets, read_dataset_tables
+from facedyn.evaluate.summary import ACROSS, COLUMNS, across_datasets, read_dataset_tables
 
 
 def _dataset_table(rng, worse_by: float, noisy_sd: float) -> pd.DataFrame:
@@ -107,7 +107,7 @@ def test_a_table_that_is_not_metrics_tsv_is_named(tmp_path, tables):
 
 
 def test_figure_and_html_are_written_and_rerun_identically(tables, tmp_path):
-    from facedyn.stages import summarize_datasets
+    from facedyn.pipeline.summary import summarize_datasets
 
     names = [f"d{k}" for k in range(5)]
     outs = []

@@ -1,4 +1,5 @@
-"""The sweep's choice (facedyn.sweep): deterministic settings on the validation deterministic
+"""The sweep's choice (facedyn.identify.orders): deterministic settings on the validation
+deterministic
 RMSE, n_stoch on the full model's validation energy score at those settings; chosen.json read
 back for ``model.from_sweep`` names the file and what to do when it is wrong."""
 
@@ -12,7 +13,7 @@ import pandas as pd
 import pytest
 
 from facedyn.errors import ConfigError
-from facedyn.sweep import SweepParams, apply_settings, choose, settings_from_choice
+from facedyn.identify.orders import SweepParams, apply_settings, choose, settings_from_choice
 
 NAN = float("nan")
 
@@ -140,7 +141,7 @@ def test_a_choice_outside_the_configs_grid_is_refused():
 
 
 def test_from_sweep_reads_the_file_and_refuses_to_fit_without_it(tmp_path):
-    from facedyn.stages import _sweep_choice
+    from facedyn.pipeline.fit import _sweep_choice
 
     path = tmp_path / "chosen.json"
     doc = _doc() | {

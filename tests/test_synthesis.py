@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from facedyn.audio import AudioParams, frame_periodograms
 from facedyn.errors import (
     AudioFeatureError,
     AudioTooShortError,
     CorruptModelError,
     FacedynError,
 )
-from facedyn.ica import DynamicICA
-from facedyn.media import Audio
-from facedyn.synthesis import (
+from facedyn.identify.ica import DynamicICA
+from facedyn.io.media import Audio
+from facedyn.speech.features import AudioParams, frame_periodograms
+from facedyn.synthesis.synthesizer import (
     FaceModel,
     FitParams,
     Synthesizer,
@@ -28,7 +28,7 @@ from facedyn.synthesis import (
     load_face_model,
     start_distribution,
 )
-from facedyn.tracking import Tracks
+from facedyn.tracking.params import Tracks
 
 FPS = 60.0
 
@@ -270,7 +270,7 @@ def test_offset_spread_less_its_estimation_noise(seed):
 def _old_samples(model, mode, seed, u, n):
     """The samples as they were before calibration: x_s = 0, the typical clip's offset (the
     deterministic state at rest for the first input, as the model's det_initial says)."""
-    from facedyn.sysid import rest_state
+    from facedyn.identify.sysid import rest_state
 
     s, out = model.system, []
     for i in range(n):

@@ -1,4 +1,4 @@
-"""Tests of facedyn.sysid: recovery of known systems of the paper's class (eq. 3)."""
+"""Tests of facedyn.identify.sysid: recovery of known systems of the paper's class (eq. 3)."""
 
 from __future__ import annotations
 
@@ -13,15 +13,15 @@ from scipy import stats
 from scipy.optimize import linear_sum_assignment
 from sklearn.base import clone
 
-from facedyn import _subspace as ss
 from facedyn.errors import InsufficientDataError, InvalidSignalError, NotFittedError
-from facedyn.model import FacedynModel, load_model, save_model
-from facedyn.sysid import (
+from facedyn.identify import _subspace as ss
+from facedyn.identify.sysid import (
     DecoupledSubspaceID,
     OrderCapWarning,
     StabilizationWarning,
     order_candidates,
 )
+from facedyn.io.modelfile import FacedynModel, load_model, save_model
 
 T_LONG = 3000
 W = np.linspace(0.05, np.pi, 48)
@@ -135,7 +135,7 @@ def test_stable_and_minimum_phase(seed: int) -> None:
 
 def test_amari_index_of_recovered_mixing(seed: int) -> None:
     """ICA on the identified innovations recovers D up to permutation and scale."""
-    from facedyn.ica import DynamicICA, amari_index
+    from facedyn.identify.ica import DynamicICA, amari_index
 
     sys, (u,), (y,), _, model = case(seed, False)
     ica = DynamicICA(random_state=seed).fit(model.innovations(u, y, initial="training"))
@@ -349,7 +349,7 @@ def test_refinement_on_joint_class_lowers_prediction_error(seed: int) -> None:
 
 def test_refinement_skipped_beyond_budget(seed: int, monkeypatch) -> None:
     """Beyond the Jacobian budget the refinement is skipped, and says so."""
-    import facedyn.sysid as sysid_mod
+    import facedyn.identify.sysid as sysid_mod
 
     *_, plain = case(seed, False, method="paper")
     _, (u,), (y,), _, _ = case(seed, False)

@@ -17,15 +17,9 @@ import numpy as np
 import pytest
 
 from facedyn.errors import ConfigError, NoFaceFoundError, TooFewPointsError, TrackingError
-from facedyn.tracking import (
-    TrackingParams,
-    Tracks,
-    detect_points,
-    load_tracks,
-    lower_face_mask,
-    resolve_params,
-    track,
-)
+from facedyn.tracking.face import lower_face_mask
+from facedyn.tracking.params import TrackingParams, Tracks, load_tracks, resolve_params
+from facedyn.tracking.tracker import detect_points, track
 
 H, W, PAD = 180, 240, 40
 POLY = ((40.0, 30.0), (200.0, 30.0), (200.0, 150.0), (40.0, 150.0))
@@ -368,7 +362,7 @@ def test_tracking_shows_a_bar_with_total_and_eta_on_a_terminal(tmp_path):
 
 
 def test_plot_tracked_points(affine_clip, tmp_path):
-    from facedyn.plots import plot_tracked_points
+    from facedyn.figures.tracking import plot_tracked_points
 
     tr = track(affine_clip[2][:5], PARAMS)
     out = tmp_path / "points.png"
@@ -461,7 +455,7 @@ def test_grid_clip_with_defaults_and_one_point_set(grid_dir):
 @pytest.mark.data
 def test_grid_clip_with_grey_leading_frames(grid_dir):
     """Two undecodable (grey) frames before a real GRID clip: tracking starts at frame 2."""
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     clip = sorted(grid_dir.glob("*.mpg"))[3]
     frames = list(iter_frames(clip))
@@ -496,7 +490,7 @@ def test_talking_head_with_defaults():
 def test_real_face_that_leaves_ends_the_segment():
     """A real talking head, then frames without a face (the background where the face was):
     the segment ends there, and what came before is kept."""
-    from facedyn.media import iter_frames
+    from facedyn.io.media import iter_frames
 
     frames = list(iter_frames(_talking("anchor_de_20s.mp4"), stop=40))
     empty = np.ascontiguousarray(np.broadcast_to(frames[0][:60, :60].mean((0, 1)), frames[0].shape))

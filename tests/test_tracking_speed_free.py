@@ -15,14 +15,22 @@ import cv2
 import numpy as np
 import pytest
 
-from facedyn import landmarks as fl
-from facedyn import tracking as ft
+from facedyn.tracking import landmarks as fl
+from facedyn.tracking.tracker import (
+    _BLOCKY_MAX,
+    _GREY_CHROMA,
+    _GREY_MAX,
+    _GREY_STD,
+    _GREY_TOL,
+    _MB,
+    _region_garbage,
+)
 
 
 # ------------------------------------------------------------------ the garbage check
 def _region_garbage_reference(image, box, margin=0.1) -> bool:
     """The garbage check as defined (tracking._GREY_MAX ... _BLOCKY_MAX), in plain float64."""
-    mb = ft._MB
+    mb = _MB
     h, w = image.shape[:2]
     x, y, bw, bh = box
     x0 = max(0, int((x - margin * bw) // mb) * mb)
@@ -37,21 +45,21 @@ def _region_garbage_reference(image, box, margin=0.1) -> bool:
         yuv = cv2.cvtColor(crop, cv2.COLOR_RGB2YUV).astype(np.float64)
         luma = yuv[:, :, 0]
         chroma = np.abs(yuv[:, :, 1:] - 128).reshape(rows, mb, cols, mb, 2).mean(axis=(1, 3))
-        neutral = (chroma < ft._GREY_CHROMA).all(axis=2)
+        neutral = (chroma < _GREY_CHROMA).all(axis=2)
     else:
         luma = crop.astype(np.float64)
         neutral = np.ones((rows, cols), bool)
     blocks = luma.reshape(rows, mb, cols, mb)
-    tol, flat = (ft._GREY_TOL, ft._GREY_STD) if not neutral.all() else (2.0, 0.5)
+    tol, flat = (_GREY_TOL, _GREY_STD) if not neutral.all() else (2.0, 0.5)
     fill = (
         neutral & (np.abs(blocks.mean(axis=(1, 3)) - 128) < tol) & (blocks.std(axis=(1, 3)) < flat)
     )
-    if fill.sum() >= 2 and fill.mean() > ft._GREY_MAX:
+    if fill.sum() >= 2 and fill.mean() > _GREY_MAX:
         return True
     dx, dy = np.abs(np.diff(luma, axis=1)), np.abs(np.diff(luma, axis=0))
     step = 0.5 * (dx.mean() + dy.mean())
     edge = 0.5 * (dx[:, mb - 1 :: mb].mean() + dy[mb - 1 :: mb, :].mean())
-    return bool(step > 0.5 and edge > ft._BLOCKY_MAX * step)
+    return bool(step > 0.5 and edge > _BLOCKY_MAX * step)
 
 
 def _pictures(rng) -> list[np.ndarray]:
@@ -85,14 +93,14 @@ def test_fast_garbage_check_decides_as_its_definition(rng):
             bw, bh = rng.uniform(20, 300), rng.uniform(20, 220)
             box = (rng.uniform(-30, 320 - bw / 2), rng.uniform(-30, 240 - bh / 2), bw, bh)
             want = _region_garbage_reference(img, box)
-            assert ft._region_garbage(img, box) == want, box
+            assert _region_garbage(img, box) == want, box
             seen.add(want)
     assert seen == {True, False}  # both answers were exercised
 
 
 # ------------------------------------------------------------- the engines' log lines
 #: What the landmark engines' native libraries print (TensorFlow Lite, absl), written out here
-#: independently of facedyn.landmarks.
+#: independently of facedyn.tracking.landmarks.
 ENGINE_LOG = re.compile(
     r"^(INFO: Created TensorFlow Lite|WARNING: All log messages before absl::InitializeLog"
     r"|[IW]\d{4} \d\d:\d\d:[\d.]+ +\d+ \S+:\d+\])",
@@ -134,7 +142,7 @@ def _engines() -> list:
 
 @pytest.fixture(scope="module")
 def one_second_clip(tmp_path_factory):
-    from facedyn import demo
+    from facedyn.data import demo
 
     return demo.make_demo(tmp_path_factory.mktemp("clip"), seed=0, seconds=1.0).video
 

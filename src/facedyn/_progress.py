@@ -6,7 +6,7 @@
 - Messages go through Python :mod:`logging` under the ``facedyn`` logger
   (:func:`get_logger`); :func:`configure_logging` sets the level (``-q``: warnings only and
   no bars, default: info, ``-v``: debug) and is called once by the command line and by the
-  workflow's scripts (:func:`facedyn.stages.run_logged`).
+  workflow's scripts (:func:`facedyn.pipeline._common.run_logged`).
 
 Use in a stage::
 

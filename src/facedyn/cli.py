@@ -1,6 +1,6 @@
 """The ``facedyn`` command line: one subcommand per stage of the workflow.
 
-Every subcommand is a thin layer over :mod:`facedyn.stages`, the functions the Snakemake rules
+Every subcommand is a thin layer over :mod:`facedyn.pipeline`, the functions the Snakemake rules
 call too. The options of a config section (``tracking:``, ``audio:``, ``model:``,
 ``synthesis:``) are made from the workflow's schema, so every key of the config is an option;
 their defaults are the parameter dataclasses' (``TrackingParams``, ``AudioParams``,
@@ -144,7 +144,7 @@ def _add_demo_clip(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_demo_clip(args: argparse.Namespace) -> None:
-    from facedyn.demo import make_demo
+    from facedyn.data.demo import make_demo
 
     clip = make_demo(args.out, seed=args.seed, seconds=args.seconds, progress=True)
     print(f"video: {clip.video}\nwav:   {clip.wav}\ntruth: {clip.truth}")
@@ -163,14 +163,14 @@ def _add_track(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference", type=Path, help="tracks.npz (or model) whose points to reuse")
     p.add_argument("--figure", type=Path, help="also write the tracked-points figure (png/svg)")
     _add_config(p)
-    from facedyn.tracking import TrackingParams
+    from facedyn.tracking.params import TrackingParams
 
     _section_options(p, "tracking", TrackingParams)
     p.set_defaults(func=_run_track)
 
 
 def _run_track(args: argparse.Namespace) -> None:
-    from facedyn.stages import track_clip
+    from facedyn.pipeline.track import track_clip
 
     tracks = track_clip(
         args.video,
@@ -210,14 +210,14 @@ def _add_audio_features(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train-fraction", type=float, default=0.5, help="PCA on the first part")
     p.add_argument("--figure", type=Path, help="also write the spectrogram figure")
     _add_config(p)
-    from facedyn.audio import AudioParams
+    from facedyn.speech.features import AudioParams
 
     _section_options(p, "audio", AudioParams)
     p.set_defaults(func=_run_audio_features)
 
 
 def _run_audio_features(args: argparse.Namespace) -> None:
-    from facedyn.stages import audio_features_clip
+    from facedyn.pipeline.speech import audio_features_clip
 
     feats = audio_features_clip(
         args.media,
@@ -259,9 +259,9 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
         "features, u_dim, n_det, n_stoch), as the workflow does with model.from_sweep",
     )
     _add_config(p)
-    from facedyn.audio import AudioParams
-    from facedyn.synthesis import FitParams
-    from facedyn.tracking import TrackingParams
+    from facedyn.speech.features import AudioParams
+    from facedyn.synthesis.synthesizer import FitParams
+    from facedyn.tracking.params import TrackingParams
 
     _section_options(p, "tracking", TrackingParams)
     _section_options(p, "audio", AudioParams)
@@ -270,7 +270,7 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_fit(args: argparse.Namespace) -> None:
-    from facedyn.stages import fit_clips, model_summary
+    from facedyn.pipeline.fit import fit_clips, model_summary
 
     split = _config(args).get("split", {"kind": "half", "train_fraction": 1.0})
     if args.train_fraction is not None:
@@ -308,7 +308,7 @@ def _add_synthesize(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=["full", "deterministic", "gaussian"], default="full")
     p.add_argument("--trajectories", type=Path, help="also write every sample's points (.npz)")
     _add_config(p)
-    from facedyn.synthesis import SynthesisParams
+    from facedyn.synthesis.synthesizer import SynthesisParams
 
     _section_options(p, "synthesis", SynthesisParams)
     p.set_defaults(func=_run_synthesize)
@@ -316,8 +316,8 @@ def _add_synthesize(sub: argparse._SubParsersAction) -> None:
 
 def _run_synthesize(args: argparse.Namespace) -> None:
     from facedyn.errors import ConfigError
-    from facedyn.stages import synthesize_audio
-    from facedyn.synthesis import SynthesisParams
+    from facedyn.pipeline.synthesize import synthesize_audio
+    from facedyn.synthesis.synthesizer import SynthesisParams
 
     if args.out is None and args.trajectories is None:
         raise ConfigError("nothing to write: give --out VIDEO.mp4 and/or --trajectories T.npz.")
@@ -346,7 +346,7 @@ def _add_figure(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_figure(args: argparse.Namespace) -> None:
-    from facedyn.stages import innovations_figure
+    from facedyn.pipeline.fit import innovations_figure
 
     innovations_figure(args.model, args.out)
     print(args.out)
@@ -362,7 +362,7 @@ def _add_tables(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_tables(args: argparse.Namespace) -> None:
-    from facedyn.stages import summary_tables
+    from facedyn.pipeline.fit import summary_tables
 
     summary_tables(args.model, args.tracks, args.out_model, args.out_tracks)
     print(args.out_model, args.out_tracks)
@@ -376,7 +376,7 @@ def _add_summarize(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_summarize(args: argparse.Namespace) -> None:
-    from facedyn.stages import summarize
+    from facedyn.pipeline.summary import summarize
 
     summarize(args.tables, args.out)
     print(args.out)
@@ -392,7 +392,7 @@ def _add_sweep_summary(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_sweep_summary(args: argparse.Namespace) -> None:
-    from facedyn.stages import sweep_summary
+    from facedyn.pipeline.sweep import sweep_summary
 
     sweep_summary(args.points, args.model_summary, args.out, args.heatmap)
     print(args.out, args.heatmap)
@@ -405,7 +405,7 @@ def _add_outputs(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_outputs(args: argparse.Namespace) -> None:
-    from facedyn.stages import list_outputs
+    from facedyn.pipeline.outputs import list_outputs
 
     for line in list_outputs(args.config):
         print(line)
@@ -424,7 +424,7 @@ def _add_grid(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--speaker", default="s1", help="GRID speaker (default s1)")
     p.add_argument("--dest", type=Path, default=Path("data/grid"), help="default data/grid")
-    from facedyn.grid import DEFAULT_URL
+    from facedyn.data.grid import DEFAULT_URL
 
     p.add_argument(
         "--url", default=DEFAULT_URL, help=f"base URL of the record's files (default {DEFAULT_URL})"
@@ -441,7 +441,7 @@ def _add_grid(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_grid(args: argparse.Namespace) -> None:
-    from facedyn.grid import fetch_speaker
+    from facedyn.data.grid import fetch_speaker
 
     report = fetch_speaker(args.speaker, args.dest, url=args.url, sums=args.sums, local=args.local)
     print(report.summary())
@@ -449,8 +449,8 @@ def _run_grid(args: argparse.Namespace) -> None:
 
 #: Every subcommand's ``_add_<name>`` (the lead adds the other engineers' here).
 def _add_live(sub) -> None:
-    """``facedyn live``: its options and runner are in :mod:`facedyn.live`."""
-    from facedyn import live
+    """``facedyn live``: its options and runner are in :mod:`facedyn.synthesis.live`."""
+    from facedyn.synthesis import live
 
     live.add_parser(sub).set_defaults(func=live.run)
 

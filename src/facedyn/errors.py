@@ -99,7 +99,7 @@ class AudioTooShortError(AudioFeatureError):
     """The audio is shorter than the video by more than one frame."""
 
 
-# --- facial landmarks (added with facedyn.landmarks) -----------------------------------
+# --- facial landmarks (added with facedyn.tracking.landmarks) -----------------------------------
 class LandmarkError(FacedynError):
     """Facial landmarks cannot be computed or used."""
 
@@ -109,7 +109,8 @@ class LandmarkBackendMissingError(LandmarkError, ImportError):
 
 
 class LandmarkInputError(LandmarkError, ValueError):
-    """An image or a landmark set given to facedyn.landmarks is unusable (says which and why)."""
+    """An image or a landmark set given to facedyn.tracking.landmarks is unusable (says which and
+    why)."""
 
 
 # --- identification ------------------------------------------------------------------
@@ -142,7 +143,8 @@ class CorruptModelError(ModelFileError):
     """The file is truncated, corrupt, or not a facedyn model."""
 
 
-# --- model files (continued) and warnings (added with facedyn.ica / facedyn.model) ----
+# --- model files (continued) and warnings (added with facedyn.identify.ica / facedyn.io.modelfile)
+# ----
 class ModelNotFoundError(ModelFileError, FileNotFoundError):
     """The model path does not exist (or is a directory)."""
 
@@ -159,7 +161,7 @@ class FacedynConvergenceWarning(FacedynWarning):
     """An iterative fit stopped at its iteration limit; the result is recorded as unconverged."""
 
 
-# --- rendering (added with facedyn.render) ---------------------------------------------
+# --- rendering (added with facedyn.render.texture) ---------------------------------------------
 class RenderError(FacedynError, ValueError):
     """Image, mesh points or triangles given to the warp or renderer are unusable (says which)."""
 
@@ -168,13 +170,13 @@ class MediaArgumentError(MediaError, ValueError):
     """Arguments given to a media reader or writer are invalid (frame shape, odd size, range)."""
 
 
-# --- demo clip (added with facedyn.demo) -----------------------------------------------
+# --- demo clip (added with facedyn.data.demo) -----------------------------------------------
 class DemoError(FacedynError, ValueError):
     """The demo clip cannot be made or its truth file read (bad size/duration, missing keys)."""
 
 
 class PointOutsideMeshError(DemoError):
-    """Points given to ``facedyn.demo.project_points`` lie outside the demo mesh."""
+    """Points given to ``facedyn.data.demo.project_points`` lie outside the demo mesh."""
 
 
 # --- robustness (added with the robustness tests) --------------------------------------
@@ -182,7 +184,7 @@ class InvalidSamplesError(MediaError, ValueError):
     """A sound file decodes, but some samples are NaN or Inf (names the file and the sample)."""
 
 
-# --- getting the data (added with facedyn.grid) ------------------------------------------
+# --- getting the data (added with facedyn.data.grid) ------------------------------------------
 class DownloadError(FacedynError):
     """A corpus file could not be downloaded or unpacked (names the URL or file and the fix)."""
 
@@ -191,6 +193,7 @@ class ChecksumError(DownloadError):
     """An unpacked file's SHA-256 differs from the sum kept in the repository."""
 
 
-# --- live (added with facedyn.live) ------------------------------------------------------
+# --- live (added with facedyn.synthesis.live)
+# ------------------------------------------------------
 class PcmFormatError(MediaError, ValueError):
     """Raw PCM on standard input does not fit its declared rate, channels or sample format."""

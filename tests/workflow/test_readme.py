@@ -83,7 +83,7 @@ def _tiny_demo(clone: Path) -> None:
 
 def _own_clips(clone: Path) -> None:
     """A user's recordings (made from the demo clip) and my.yaml, copied from config.yaml."""
-    from facedyn.media import read_video, write_video
+    from facedyn.io.media import read_video, write_video
 
     demo = clone / "data/demo"
     shutil.copy(demo / "demo.mp4", clone / "take1.mp4")

@@ -2,7 +2,7 @@
 # training data less a validation part and scored there (what it chooses on) and on the test
 # clips (reported only). sweep_summary chooses features, u_dim and n_det on the validation
 # deterministic RMSE, then n_stoch on the full model's validation energy score
-# (facedyn.sweep); with model.from_sweep the fit rule reads its chosen.json.
+# (facedyn.identify.orders); with model.from_sweep the fit rule reads its chosen.json.
 
 
 rule sweep_point:

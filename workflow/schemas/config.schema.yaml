@@ -268,7 +268,7 @@ properties:
         default: 256
       log_power:
         type: boolean
-        description: Use log power instead of power (chosen by measurement, see facedyn.audio).
+        description: Use log power instead of power (chosen by measurement, see facedyn.speech.features).
         default: true
       u_dim:
         type: integer
@@ -280,7 +280,7 @@ properties:
         type: [number, "null"]
         minimum: -500
         maximum: 500
-        description: Look-ahead of the speech in ms (u(t) from audio at t + lead, in identification and synthesis); null chooses it from 0 to max_lead_ms together with the horizon and n_det by leave-clips-out cross-validation of the deterministic simulation (facedyn.lookahead).
+        description: Look-ahead of the speech in ms (u(t) from audio at t + lead, in identification and synthesis); null chooses it from 0 to max_lead_ms together with the horizon and n_det by leave-clips-out cross-validation of the deterministic simulation (facedyn.identify.lookahead).
         default: null
       max_lead_ms:
         type: number

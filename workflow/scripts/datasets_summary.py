@@ -1,6 +1,7 @@
 """Snakemake adapter of rule datasets_summary: the methods compared across datasets."""
 
-from facedyn.stages import run_logged, summarize_datasets
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.summary import summarize_datasets
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

@@ -1,7 +1,8 @@
 """Snakemake adapter of the error_figures rules: Fig. 3 (error field, point error) and the
 metric bars of each test clip of a batch."""
 
-from facedyn.stages import error_figures, for_each_clip, run_logged
+from facedyn.pipeline._common import for_each_clip, run_logged
+from facedyn.pipeline.evaluate import error_figures
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 i, o = sm.input, sm.output

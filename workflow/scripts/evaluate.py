@@ -1,7 +1,8 @@
 """Snakemake adapter of the evaluate rules: metrics of every method on each test clip of a
 batch (the model, its training sequences and the baselines read once)."""
 
-from facedyn.stages import evaluate_clips, run_logged
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.evaluate import evaluate_clips
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 i, o = sm.input, sm.output

@@ -1,6 +1,7 @@
 """Snakemake adapter of rule evaluation_figures: PIT, spectra and score differences."""
 
-from facedyn.stages import evaluation_figures, run_logged
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.summary import evaluation_figures
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

@@ -1,6 +1,7 @@
-"""Snakemake adapter of rule fit: one call into facedyn.stages.fit_dataset."""
+"""Snakemake adapter of rule fit: one call into facedyn.pipeline.fit.fit_dataset."""
 
-from facedyn.stages import fit_dataset, run_logged
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.fit import fit_dataset
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

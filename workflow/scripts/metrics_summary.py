@@ -1,6 +1,7 @@
 """Snakemake adapter of rule metrics_summary: intervals of every comparison, the claims."""
 
-from facedyn.stages import observed_summary, run_logged, summarize
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.summary import observed_summary, summarize
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

@@ -1,7 +1,8 @@
 """Snakemake adapter of the render rules: side-by-side video and the Fig. 4 filmstrip of
 each test clip of a batch."""
 
-from facedyn.stages import for_each_clip, render_test, run_logged
+from facedyn.pipeline._common import for_each_clip, run_logged
+from facedyn.pipeline.render import render_test
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 i = sm.input

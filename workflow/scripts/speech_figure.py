@@ -1,7 +1,8 @@
 """Snakemake adapter of the speech_figure rules: the model's own u(t) for each test clip of a
 batch."""
 
-from facedyn.stages import for_each_clip, run_logged, speech_figure
+from facedyn.pipeline._common import for_each_clip, run_logged
+from facedyn.pipeline.speech import speech_figure
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 clips = list(zip(sm.input.tracks, sm.input.sounds, sm.params.roles, sm.output.figures, strict=True))

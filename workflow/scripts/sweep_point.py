@@ -1,6 +1,7 @@
 """Snakemake adapter of rule sweep_point: fit one grid point, score validation and test."""
 
-from facedyn.stages import run_logged, sweep_point
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.sweep import sweep_point
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

@@ -1,6 +1,7 @@
 """Snakemake adapter of rule sweep_summary: the grid's table, heatmaps and chosen point."""
 
-from facedyn.stages import run_logged, sweep_summary
+from facedyn.pipeline._common import run_logged
+from facedyn.pipeline.sweep import sweep_summary
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

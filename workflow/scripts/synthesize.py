@@ -1,7 +1,8 @@
 """Snakemake adapter of the synthesize rules: the test part's motion from its speech, for
 each test clip of a batch."""
 
-from facedyn.stages import for_each_clip, run_logged, synthesize_test
+from facedyn.pipeline._common import for_each_clip, run_logged
+from facedyn.pipeline.synthesize import synthesize_test
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 s = sm.params.synthesis

@@ -1,6 +1,8 @@
-"""Snakemake adapter of the track rules: facedyn.stages.track_clip on each clip of a batch."""
+"""Snakemake adapter of the track rules: facedyn.pipeline.track.track_clip on each clip of a
+batch."""
 
-from facedyn.stages import for_each_clip, run_logged, track_clip
+from facedyn.pipeline._common import for_each_clip, run_logged
+from facedyn.pipeline.track import track_clip
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 clips = list(

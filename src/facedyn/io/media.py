@@ -1,0 +1,818 @@
+"""Read and write video and audio.
+
+Video is decoded with PyAV (FFmpeg); frames come back as ``uint8`` RGB arrays of shape
+``(height, width, 3)`` whatever the stored pixel format (gray, RGBA, YUV ...). Audio comes back
+as mono ``float32`` in ``[-1, 1]`` at its native rate: audio files (wav, flac, ogg, mp3 ...)
+through soundfile, the sound track of a video container through PyAV. Videos are written as
+MP4 (H.264 ``yuv420p`` + AAC), streamed frame by frame so long clips never sit in memory,
+and atomically (see :func:`facedyn._atomic.atomic_path`).
+
+PyAV was chosen over OpenCV's ``VideoCapture`` by measurement (one core, frames to RGB, best
+of 3-7 runs on a shared 2-core machine, so ranges): GRID clip (360x288 MPEG-1) PyAV 2160-2590
+fps vs OpenCV 1600-3620 fps; 640x480 60 fps H.264 clip PyAV 520-950 fps vs OpenCV 420-890 fps.
+Neither is consistently faster and both are far faster than real time; PyAV also gives exact
+stream metadata (rate, frame count, sound track), the audio, and typed errors.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import soundfile as sf
+
+from facedyn._atomic import atomic_path
+from facedyn.errors import (
+    EmptyMediaError,
+    InvalidSamplesError,
+    MediaArgumentError,
+    MediaNotFoundError,
+    NoAudioStreamError,
+    NotAMediaFileError,
+    NoVideoStreamError,
+)
+
+__all__ = [
+    "Audio",
+    "VideoInfo",
+    "iter_frames",
+    "probe_video",
+    "read_audio",
+    "read_video",
+    "write_video",
+]
+
+#: Suffixes read with soundfile (libsndfile); anything else goes through PyAV.
+SOUNDFILE_SUFFIXES = frozenset(
+    {".wav", ".flac", ".ogg", ".oga", ".mp3", ".aif", ".aiff", ".au", ".w64", ".caf", ".rf64"}
+)
+#: Sample rates the AAC encoder accepts (ISO/IEC 14496-3 sampling frequency index).
+AAC_RATES = frozenset(
+    {96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000, 7350}
+)
+X264_PRESETS = (
+    "ultrafast",
+    "superfast",
+    "veryfast",
+    "faster",
+    "fast",
+    "medium",
+    "slow",
+    "slower",
+    "veryslow",
+    "placebo",
+)
+_FIX = "check the file plays (e.g. `ffprobe FILE`) and re-encode or re-download it"
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Audio:
+    """Mono audio signal.
+
+    Parameters
+    ----------
+    samples : ndarray of shape (n_samples,)
+        ``float32`` samples in ``[-1, 1]`` (other float/int arrays are converted to
+        ``float32``; values must be finite).
+    rate : int
+        Sample rate in Hz (> 0).
+
+    Raises
+    ------
+    MediaArgumentError
+        If ``samples`` is not 1-D, not finite, or ``rate`` is not a positive integer.
+    """
+
+    samples: np.ndarray
+    rate: int
+
+    def __post_init__(self) -> None:
+        x = np.ascontiguousarray(self.samples, dtype=np.float32)
+        if x.ndim != 1:
+            raise MediaArgumentError(
+                f"Audio samples must be mono, shape (n_samples,), got shape {x.shape}; "
+                "downmix first (e.g. samples.mean(axis=1))."
+            )
+        if not np.all(np.isfinite(x)):
+            raise MediaArgumentError("Audio samples contain NaN or Inf; clean the signal first.")
+        rate = self.rate
+        if isinstance(rate, float) and rate.is_integer():
+            rate = int(rate)
+        if not isinstance(rate, int | np.integer) or isinstance(rate, bool) or rate <= 0:
+            raise MediaArgumentError(f"Audio rate must be a positive integer in Hz, got {rate!r}.")
+        object.__setattr__(self, "samples", x)
+        object.__setattr__(self, "rate", int(rate))
+
+    @property
+    def duration(self) -> float:
+        """Duration in seconds (``n_samples / rate``)."""
+        return self.samples.shape[0] / self.rate
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What :func:`probe_video` learns about a video file.
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    fps : float
+        Frame rate of the video stream (average rate, frames per second).
+    n_frames : int
+        Exact number of decodable frames.
+    width, height : int
+        Frame size in pixels as displayed: a file that stores its picture turned and asks the
+        player to turn it back (a phone's display matrix) gives the turned-back size.
+    duration : float
+        Duration of the video stream in seconds, ``n_frames / fps``.
+    has_audio : bool
+        Whether the container holds a sound track.
+    rotation : int
+        Quarter-turn rotation in degrees (0, 90, 180, 270, counter-clockwise) the file's
+        display matrix asks for; frames from :func:`iter_frames` are already turned by it.
+    """
+
+    path: Path
+    fps: float
+    n_frames: int
+    width: int
+    height: int
+    duration: float
+    has_audio: bool
+    rotation: int = 0
+
+
+# --------------------------------------------------------------------------- helpers
+def _check_file(path: str | os.PathLike[str]) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        raise MediaNotFoundError(
+            f"{p} is a directory, not a media file; give the path of a video or audio file in it."
+        )
+    if not p.exists():
+        raise MediaNotFoundError(
+            f"media file {p} does not exist; check the path (cwd {Path.cwd()})."
+        )
+    if p.stat().st_size == 0:
+        raise NotAMediaFileError(f"{p} is an empty file (0 bytes); {_FIX}.")
+    return p
+
+
+def _open(p: Path) -> av.container.InputContainer:
+    try:
+        # metadata in a legacy encoding (or damaged) must not make a playable file unreadable
+        return av.open(os.fspath(p), mode="r", metadata_errors="replace")
+    except av.FFmpegError as e:
+        raise NotAMediaFileError(
+            f"{p} is not a readable media file, or it is corrupt or truncated ({e}); {_FIX}."
+        ) from e
+
+
+def _video_stream(c: av.container.InputContainer, p: Path) -> av.VideoStream:
+    streams = [
+        s
+        for s in c.streams.video
+        if not (int(s.disposition) & int(av.stream.Disposition.attached_pic))
+    ]
+    if not streams:
+        n_audio = len(c.streams.audio)
+        raise NoVideoStreamError(
+            f"{p} has no video stream ({n_audio} audio stream(s), format {c.format.name}); "
+            "give a video file (mp4, mov, mkv, avi, mpg, webm)."
+        )
+    return streams[0]
+
+
+def _codec(s: av.stream.Stream, p: Path) -> av.CodecContext:
+    """The stream's decoder; NotAMediaFileError when FFmpeg has none for its codec."""
+    cc = s.codec_context
+    if cc is None:
+        raise NotAMediaFileError(
+            f"{p}: its {s.type} stream uses a codec this FFmpeg cannot decode (or the header "
+            f"is damaged); {_FIX}."
+        )
+    return cc
+
+
+def _stream_fps(s: av.VideoStream, p: Path) -> Fraction:
+    for rate in (s.average_rate, s.guessed_rate, s.base_rate):
+        if rate is not None and rate > 0:
+            return Fraction(rate)
+    raise NotAMediaFileError(
+        f"{p}: the video stream declares no frame rate; re-encode it with one."
+    )
+
+
+def _index_truncated(s: av.VideoStream, size: int) -> bool:
+    """True if the container index points past the end of the file."""
+    try:
+        entries = s.index_entries
+        n = len(entries)
+        if n == 0:
+            return False
+        last = entries[n - 1]
+        return last.pos + last.size > size
+    except (AttributeError, TypeError):
+        return False
+
+
+def _truncated_error(p: Path, declared: int, got: int, cause: Exception | None = None) -> Exception:
+    why = f" ({cause})" if cause is not None else ""
+    return NotAMediaFileError(
+        f"{p} is truncated or corrupt: the container declares {declared} frames but only {got} "
+        f"could be read{why}; {_FIX}."
+    )
+
+
+def _quarter_turns(frame: av.VideoFrame) -> int:
+    """Counter-clockwise quarter turns the frame's display matrix asks for (0-3).
+
+    Phones store a portrait recording as a landscape picture with a display matrix that turns
+    it upright; players apply it, so must we, or the face lies on its side. Rotations that are
+    not a multiple of 90 degrees are rounded to the nearest quarter turn."""
+    try:
+        deg = float(frame.rotation or 0.0)
+    except (AttributeError, ValueError):  # pragma: no cover - no side data API
+        return 0
+    return round(deg / 90.0) % 4
+
+
+def _rgb(frame: av.VideoFrame, width: int, height: int, turns: int = 0) -> np.ndarray:
+    if frame.width != width or frame.height != height:
+        rgb = frame.to_ndarray(format="rgb24", width=width, height=height)
+    else:
+        rgb = frame.to_ndarray(format="rgb24")
+    if turns:
+        rgb = np.ascontiguousarray(np.rot90(rgb, turns))
+    return rgb
+
+
+def _first_turns(c: av.container.InputContainer, s: av.VideoStream) -> int:
+    """Quarter turns of the stream, read from its first decoded frame (then rewound)."""
+    turns = 0
+    try:
+        for frame in c.decode(s):
+            turns = _quarter_turns(frame)
+            break
+    except av.FFmpegError:
+        turns = 0
+    return turns
+
+
+# --------------------------------------------------------------------------- video reading
+def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
+    """Describe a video file: frame rate, exact frame count, size, sound track.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Video file (any container/codec FFmpeg reads: mp4, mov, mkv, avi, mpg, webm ...).
+
+    Returns
+    -------
+    VideoInfo
+
+    Raises
+    ------
+    MediaNotFoundError
+        ``path`` does not exist or is a directory.
+    NotAMediaFileError
+        Empty, random, corrupt or truncated file.
+    NoVideoStreamError
+        The file has no video stream (e.g. a wav file).
+    EmptyMediaError
+        The video stream decodes to zero frames.
+
+    Notes
+    -----
+    The frame count stored in the container header is trusted only when the container index
+    agrees with it and lies inside the file; otherwise the packets are counted and, if that
+    disagrees with the header, the frames are decoded and counted (exact, slower).
+    """
+    p = _check_file(path)
+    size = p.stat().st_size
+    with _open(p) as c:
+        s = _video_stream(c, p)
+        fps = _stream_fps(s, p)
+        cc = _codec(s, p)
+        width, height = int(cc.width), int(cc.height)
+        has_audio = len(c.streams.audio) > 0
+        declared = int(s.frames or 0)
+        truncated = _index_truncated(s, size)
+        n_index = len(s.index_entries) if hasattr(s, "index_entries") else 0
+        if declared > 0 and n_index == declared and not truncated:
+            n_frames = declared
+        else:
+            n_frames = _count_frames(c, s, p, declared, truncated)
+    if n_frames == 0:
+        raise EmptyMediaError(f"{p} has a video stream but it holds zero frames; {_FIX}.")
+    if width <= 0 or height <= 0:
+        raise NotAMediaFileError(f"{p}: the video stream has no frame size; {_FIX}.")
+    with _open(p) as c:  # a fresh open: the display matrix comes with the first frame
+        turns = _first_turns(c, _video_stream(c, p))
+    if turns % 2:
+        width, height = height, width
+    return VideoInfo(
+        path=p,
+        fps=float(fps),
+        n_frames=n_frames,
+        width=width,
+        height=height,
+        duration=n_frames / float(fps),
+        has_audio=has_audio,
+        rotation=90 * turns,
+    )
+
+
+def _count_frames(
+    c: av.container.InputContainer, s: av.VideoStream, p: Path, declared: int, truncated: bool
+) -> int:
+    """Count packets; decode and count frames (in a fresh pass) when the header disagrees."""
+    n_packets = 0
+    try:
+        for packet in c.demux(s):
+            if packet.size:
+                n_packets += 1
+    except av.FFmpegError as e:
+        raise _truncated_error(p, declared, n_packets, e) from e
+    if declared > 0 and n_packets == declared and not truncated:
+        return declared
+    n = 0
+    with _open(p) as c2:  # a fresh open: seeking back is inexact in some containers (MPEG-PS)
+        s2 = c2.streams[s.index]
+        try:
+            for _ in c2.decode(s2):
+                n += 1
+        except av.FFmpegError as e:
+            raise _truncated_error(p, declared or n_packets, n, e) from e
+    if truncated and n < declared:
+        raise _truncated_error(p, declared, n)
+    return n
+
+
+def _check_range(start: int, stop: int | None) -> None:
+    if isinstance(start, bool) or not isinstance(start, int | np.integer) or start < 0:
+        raise MediaArgumentError(f"start must be an integer >= 0, got {start!r}.")
+    if stop is not None and (
+        isinstance(stop, bool) or not isinstance(stop, int | np.integer) or stop < start
+    ):
+        raise MediaArgumentError(f"stop must be None or an integer >= start={start}, got {stop!r}.")
+
+
+def iter_frames(
+    path: str | os.PathLike[str], start: int = 0, stop: int | None = None
+) -> Iterator[np.ndarray]:
+    """Yield the frames ``start <= t < stop`` of a video one at a time.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Video file.
+    start : int, default 0
+        Index of the first frame to yield.
+    stop : int or None, default None
+        One past the last frame (``None``: to the end).
+
+    Yields
+    ------
+    ndarray of shape (height, width, 3), uint8
+        RGB frame (gray, RGBA and YUV sources are converted).
+
+    Raises
+    ------
+    MediaNotFoundError, NotAMediaFileError, NoVideoStreamError, MediaArgumentError
+        As :func:`probe_video`; errors in the middle of the stream (corrupt or truncated
+        data) are raised as :class:`NotAMediaFileError` when reached.
+
+    Notes
+    -----
+    Memory use is one decoded frame at a time; frames before ``start`` are decoded and
+    discarded (exact, no keyframe seeking).
+    """
+    _check_range(start, stop)
+    p = _check_file(path)
+    return _iter_frames(p, int(start), None if stop is None else int(stop))
+
+
+def _iter_frames(p: Path, start: int, stop: int | None) -> Iterator[np.ndarray]:
+    c = _open(p)
+    try:
+        s = _video_stream(c, p)
+        cc = _codec(s, p)
+        width, height = int(cc.width), int(cc.height)
+        i = 0
+        turns = None
+        try:
+            for frame in c.decode(s):
+                if stop is not None and i >= stop:
+                    break
+                if turns is None:  # one orientation per stream, the first frame's
+                    turns = _quarter_turns(frame)
+                if i >= start:
+                    yield _rgb(frame, width, height, turns)
+                i += 1
+        except av.FFmpegError as e:
+            raise NotAMediaFileError(
+                f"{p} is corrupt or truncated: decoding failed after {i} frames ({e}); {_FIX}."
+            ) from e
+        declared = int(s.frames or 0)
+        if (stop is None or i < stop) and i < declared and _index_truncated(s, p.stat().st_size):
+            raise _truncated_error(p, declared, i)
+    finally:
+        c.close()
+
+
+def read_video(
+    path: str | os.PathLike[str], start: int = 0, stop: int | None = None
+) -> tuple[np.ndarray, VideoInfo]:
+    """Read the frames ``start <= t < stop`` of a video into memory.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Video file.
+    start, stop : int, int or None
+        Frame range as in :func:`iter_frames`.
+
+    Returns
+    -------
+    frames : ndarray of shape (n_frames, height, width, 3), uint8
+        RGB frames, time on axis 0.
+    info : VideoInfo
+        Description of the whole file (not only the range).
+
+    Raises
+    ------
+    MediaNotFoundError, NotAMediaFileError, NoVideoStreamError, EmptyMediaError
+        As :func:`probe_video`.
+    MediaArgumentError
+        ``start`` beyond the last frame, or a bad range.
+    """
+    _check_range(start, stop)
+    info = probe_video(path)
+    end = info.n_frames if stop is None else min(int(stop), info.n_frames)
+    if start >= info.n_frames:
+        raise MediaArgumentError(
+            f"start={start} is beyond the last frame of {info.path} ({info.n_frames} frames); "
+            f"give start < {info.n_frames}."
+        )
+    out = np.empty((end - start, info.height, info.width, 3), dtype=np.uint8)
+    n = 0
+    for n, frame in enumerate(_iter_frames(info.path, start, end), start=1):
+        out[n - 1] = frame
+    if n < out.shape[0]:
+        raise _truncated_error(info.path, info.n_frames, start + n)
+    return out, info
+
+
+# --------------------------------------------------------------------------- audio reading
+def read_audio(path: str | os.PathLike[str]) -> Audio:
+    """Read a sound file, or the sound track of a video, as mono ``float32``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Audio file (wav, flac, ogg, mp3 ... read with soundfile) or a video container
+        (mp4, mov, mkv, avi, mpg, webm ... read with PyAV; the first audio stream).
+
+    Returns
+    -------
+    Audio
+        Samples at the native rate, channels averaged, integer formats scaled to
+        ``[-1, 1]`` (``int16 / 32768`` etc.), values clipped to ``[-1, 1]``.
+
+    Raises
+    ------
+    MediaNotFoundError
+        Missing path or a directory.
+    NotAMediaFileError
+        Empty, random, corrupt or truncated file.
+    InvalidSamplesError
+        Some samples are NaN or Inf (a damaged float file).
+    NoAudioStreamError
+        A video without a sound track.
+    EmptyMediaError
+        The sound track holds zero samples.
+
+    Notes
+    -----
+    AAC in MP4/MOV: the encoder's priming samples are skipped by the decoder through the
+    file's edit list, and the padding of the last AAC frame is cut at the end of the last
+    packet in the sample table (exact to the sample; the edit list's own duration is only
+    stored to 1 ms), so a file written by :func:`write_video` gives back as many samples as
+    were written.
+    """
+    p = _check_file(path)
+    if p.suffix.lower() in SOUNDFILE_SUFFIXES:
+        try:
+            data, rate = sf.read(os.fspath(p), dtype="float32", always_2d=True)
+        except (sf.LibsndfileError, RuntimeError, TypeError, ValueError):
+            pass  # let FFmpeg try (and name the problem if it cannot read it either)
+        else:
+            _check_finite(data, int(rate), p)  # before the down-mix (inf - inf warns)
+            return _make_audio(data.mean(axis=1, dtype=np.float32), int(rate), p)
+    return _read_audio_av(p)
+
+
+def _check_finite(x: np.ndarray, rate: int, p: Path) -> None:
+    """InvalidSamplesError naming the file if any sample (of any channel) is NaN or Inf."""
+    bad = ~np.isfinite(x)
+    if bad.any():
+        bad = bad.reshape(x.shape[0], -1).any(axis=1)
+        first = int(np.argmax(bad))
+        raise InvalidSamplesError(
+            f"{p}: {int(bad.sum())} of {x.shape[0]} samples are NaN or Inf (the first at "
+            f"sample {first}, {first / rate:.3f} s); the recording is damaged: re-export it "
+            "as PCM (integer) wav or replace the bad samples."
+        )
+
+
+def _make_audio(x: np.ndarray, rate: int, p: Path) -> Audio:
+    if x.shape[0] == 0:
+        raise EmptyMediaError(f"{p} has a sound track but it holds zero samples; {_FIX}.")
+    _check_finite(x, rate, p)
+    np.clip(x, -1.0, 1.0, out=x)
+    return Audio(samples=x, rate=rate)
+
+
+_INT_SCALE = {"u8": 128.0, "s16": 32768.0, "s32": 2.0**31, "s64": 2.0**63}
+
+
+def _frame_to_mono(frame: av.AudioFrame) -> np.ndarray:
+    a = frame.to_ndarray()
+    fmt = frame.format
+    nch = frame.layout.nb_channels
+    if not fmt.is_planar:
+        a = a.reshape(-1, nch).T  # packed: (1, samples*channels) -> (channels, samples)
+    base = fmt.name.rstrip("p") if fmt.name not in ("s16", "s32", "s64") else fmt.name
+    if base == "u8":
+        x = (a.astype(np.float32) - 128.0) / 128.0
+    elif base in _INT_SCALE:
+        x = (a.astype(np.float64) / _INT_SCALE[base]).astype(np.float32)
+    else:
+        x = a.astype(np.float32)
+    if nch == 1:
+        return x[0]
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN/Inf are reported by _make_audio
+        return x.mean(axis=0, dtype=np.float32)
+
+
+def _read_audio_av(p: Path) -> Audio:
+    with _open(p) as c:
+        if not c.streams.audio:
+            raise NoAudioStreamError(
+                f"{p} has no audio stream (format {c.format.name}); give a separate audio file "
+                "as VIDEO:SOUND (e.g. clip.mp4:clip.wav)."
+            )
+        s = c.streams.audio[0]
+        rate = int(_codec(s, p).sample_rate or s.rate or 0)
+        chunks: list[np.ndarray] = []
+        end_pts: int | None = None  # end of the last packet, from the container's sample table
+        first_pts: int | None = None
+        try:
+            for packet in c.demux(s):
+                if packet.pts is not None and packet.duration:
+                    end = packet.pts + packet.duration
+                    end_pts = end if end_pts is None else max(end_pts, end)
+                for frame in packet.decode():
+                    if first_pts is None and frame.pts is not None:
+                        first_pts = frame.pts
+                    chunks.append(_frame_to_mono(frame))
+                    rate = rate or int(frame.sample_rate)
+        except av.FFmpegError as e:
+            n = sum(len(x) for x in chunks)
+            raise NotAMediaFileError(
+                f"{p}: the sound track is corrupt or truncated (decoding failed after {n} "
+                f"samples: {e}); {_FIX}."
+            ) from e
+        x = np.concatenate(chunks) if chunks else np.zeros(0, np.float32)
+        # MP4/MOV: the decoder drops the AAC priming samples (edit list) but returns the last
+        # frame whole; cut it where the sample table says the stream ends.
+        if "mov" in c.format.name.split(",") and end_pts is not None and s.time_base:
+            n_keep = round((end_pts - (first_pts or 0)) * s.time_base * rate)
+            if 0 < n_keep < x.shape[0]:
+                x = x[:n_keep]
+    if rate <= 0:
+        raise NotAMediaFileError(f"{p}: the sound track declares no sample rate; {_FIX}.")
+    return _make_audio(np.ascontiguousarray(x), rate, p)
+
+
+# --------------------------------------------------------------------------- writing
+def _frame_rgb(frame: object, index: int) -> np.ndarray:
+    a = np.asarray(frame)
+    if a.dtype != np.uint8:
+        raise MediaArgumentError(
+            f"frame {index} has dtype {a.dtype}; frames must be uint8 "
+            "(convert with np.clip(x * 255, 0, 255).astype(np.uint8) for floats in [0, 1])."
+        )
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.ndim == 2:
+        return np.repeat(a[:, :, None], 3, axis=2)
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        return np.ascontiguousarray(a[:, :, :3])
+    raise MediaArgumentError(
+        f"frame {index} has shape {a.shape}; give (H, W), (H, W, 1), (H, W, 3) or (H, W, 4)."
+    )
+
+
+def _aac_rate(rate: int) -> int:
+    if rate in AAC_RATES:
+        return rate
+    return 44100 if rate % 11025 == 0 else 48000
+
+
+def _video_rate(fps: float) -> Fraction:
+    for den in (1001,):  # NTSC-style rates (29.97, 59.94, 23.976) given as floats
+        num = round(fps * den / 1000) * 1000
+        if num > 0 and abs(num / den - fps) < 1e-3 and abs(round(fps) - fps) > 1e-3:
+            return Fraction(num, den)
+    return Fraction(fps).limit_denominator(1000)
+
+
+class _AudioFeeder:
+    """Feed mono samples into an AAC stream in pieces, resampling if needed.
+
+    Either from a whole :class:`Audio` (:meth:`feed_until`) or as they arrive (:meth:`feed`,
+    with ``audio=None`` and the sample ``rate``).
+    """
+
+    CHUNK = 1 << 16
+
+    def __init__(
+        self,
+        container: av.container.OutputContainer,
+        audio: Audio | None,
+        rate: int | None = None,
+    ) -> None:
+        self.container = container
+        self.audio = audio
+        self.in_rate = int(audio.rate if audio is not None else rate)
+        self.rate = _aac_rate(self.in_rate)
+        self.stream = container.add_stream("aac", rate=self.rate, layout="mono")
+        self.stream.bit_rate = 128000
+        self.resampler = (
+            av.AudioResampler(format="fltp", layout="mono", rate=self.rate)
+            if self.rate != self.in_rate
+            else None
+        )
+        self.pos = 0
+
+    def _encode(self, frame: av.AudioFrame | None) -> None:
+        for packet in self.stream.encode(frame):
+            self.container.mux(packet)
+
+    def feed(self, x: np.ndarray) -> None:
+        """Encode the next samples, ``float32`` of shape (n,), after those already fed."""
+        if x.shape[0] == 0:
+            return
+        frame = av.AudioFrame.from_ndarray(
+            np.ascontiguousarray(x, np.float32)[None], format="fltp", layout="mono"
+        )
+        frame.sample_rate = self.in_rate
+        frame.pts = self.pos
+        frame.time_base = Fraction(1, self.in_rate)
+        self.pos += x.shape[0]
+        if self.resampler is None:
+            self._encode(frame)
+        else:
+            for f in self.resampler.resample(frame):
+                self._encode(f)
+
+    def feed_until(self, t: float) -> None:
+        """Encode the samples of ``audio`` before time ``t`` seconds (all of them for ``inf``)."""
+        x = self.audio.samples if self.audio is not None else np.zeros(0, np.float32)
+        n = x.shape[0] if math.isinf(t) else min(x.shape[0], round(t * self.in_rate))
+        while self.pos < n:
+            self.feed(x[self.pos : min(n, self.pos + self.CHUNK)])
+
+    def finish(self) -> None:
+        self.feed_until(math.inf)
+        if self.resampler is not None:
+            for f in self.resampler.resample(None):
+                self._encode(f)
+        self._encode(None)
+
+
+def _add_h264(
+    c: av.container.OutputContainer, width: int, height: int, rate: Fraction, crf: int, preset: str
+) -> av.VideoStream:
+    """An H.264 yuv420p stream, single-threaded (deterministic bytes)."""
+    vs = c.add_stream(
+        "libx264", rate=rate, options={"crf": str(int(crf)), "preset": preset, "threads": "1"}
+    )
+    vs.width, vs.height, vs.pix_fmt = width, height, "yuv420p"
+    vs.thread_count = 1
+    return vs
+
+
+def _check_encoder(fps: float, crf: int, preset: str) -> None:
+    """MediaArgumentError for a bad ``fps``, ``crf`` or ``preset`` of the H.264 writer."""
+    if not (isinstance(fps, int | float | np.number) and math.isfinite(fps) and fps > 0):
+        raise MediaArgumentError(f"fps must be a finite number > 0, got {fps!r}.")
+    if isinstance(crf, bool) or not isinstance(crf, int | np.integer) or not 0 <= crf <= 51:
+        raise MediaArgumentError(f"crf must be an integer in [0, 51], got {crf!r}.")
+    if preset not in X264_PRESETS:
+        raise MediaArgumentError(f"preset {preset!r} is unknown; use one of {X264_PRESETS}.")
+
+
+def write_video(
+    path: str | os.PathLike[str],
+    frames: np.ndarray | Iterable[np.ndarray],
+    fps: float,
+    audio: Audio | None = None,
+    crf: int = 18,
+    preset: str = "medium",
+) -> None:
+    """Write frames (and optionally a sound track) as an H.264 + AAC MP4 file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file (MP4 whatever the suffix; written atomically).
+    frames : ndarray of shape (n_frames, H, W[, C]) or iterable of ndarray of shape (H, W[, C])
+        ``uint8`` frames, RGB (C = 3), gray (no C or C = 1) or RGBA (C = 4, alpha dropped).
+        An iterable is consumed one frame at a time (memory stays bounded). ``H`` and ``W``
+        must be even (``yuv420p``); every frame must have the same size.
+    fps : float
+        Frame rate (> 0). NTSC rates given as floats (29.97) are stored as 30000/1001.
+    audio : Audio or None
+        Sound track, encoded as AAC 128 kb/s at its own rate when AAC supports it, else
+        resampled to 44.1 kHz (multiples of 11025 Hz) or 48 kHz.
+    crf : int, default 18
+        x264 constant rate factor, 0 (lossless luma/chroma) to 51.
+    preset : str, default "medium"
+        x264 preset (``ultrafast`` ... ``placebo``).
+
+    Raises
+    ------
+    MediaArgumentError
+        Bad frame shape or dtype, odd or changing frame size, bad ``fps``/``crf``/``preset``.
+    EmptyMediaError
+        ``frames`` is empty.
+
+    Notes
+    -----
+    Encoding is single-threaded (``threads=1``) and the muxer runs with ``+bitexact``
+    (no encoder-version or creation-time tags), so equal input gives byte-identical files
+    with a given FFmpeg/x264 build. Audio is interleaved with the video as it is written.
+    """
+    _check_encoder(fps, crf, preset)
+    if audio is not None and not isinstance(audio, Audio):
+        raise MediaArgumentError(
+            f"audio must be a facedyn.io.media.Audio, got {type(audio).__name__}."
+        )
+    if isinstance(frames, np.ndarray) and frames.ndim not in (3, 4):
+        raise MediaArgumentError(
+            f"frames array has shape {frames.shape}; give (n_frames, H, W) or (n_frames, H, W, C)."
+        )
+    it = iter(frames)
+    try:
+        first = _frame_rgb(next(it), 0)
+    except StopIteration:
+        raise EmptyMediaError(f"no frames given to write to {path}; give at least one.") from None
+    height, width = first.shape[:2]
+    if height % 2 or width % 2:
+        raise MediaArgumentError(
+            f"frames are {width}x{height} (W x H) but H.264 yuv420p needs even sizes; crop or pad "
+            f"them, e.g. frames[:, :{height // 2 * 2}, :{width // 2 * 2}], before writing {path}."
+        )
+    rate = _video_rate(float(fps))
+    with atomic_path(path) as tmp:
+        c = av.open(os.fspath(tmp), mode="w", format="mp4", options={"fflags": "+bitexact"})
+        try:
+            vs = _add_h264(c, width, height, rate, crf, preset)
+            feeder = _AudioFeeder(c, audio) if audio is not None else None
+            i, frame = 0, first
+            while True:
+                vf = av.VideoFrame.from_ndarray(frame, format="rgb24")
+                vf.pts = i
+                vf.time_base = 1 / rate
+                for packet in vs.encode(vf):
+                    c.mux(packet)
+                i += 1
+                if feeder is not None:
+                    feeder.feed_until(float(i / rate))
+                try:
+                    frame = _frame_rgb(next(it), i)
+                except StopIteration:
+                    break
+                if frame.shape[:2] != (height, width):
+                    raise MediaArgumentError(
+                        f"frame {i} is {frame.shape[1]}x{frame.shape[0]} but frame 0 is "
+                        f"{width}x{height}; all frames written to {path} must have one size."
+                    )
+            for packet in vs.encode(None):
+                c.mux(packet)
+            if feeder is not None:
+                feeder.finish()
+        finally:
+            c.close()

@@ -1,0 +1,253 @@
+"""The sweep rules: one grid point's validation metrics, and the sweep's choice."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from facedyn._atomic import atomic_path
+from facedyn.figures._style import PathLike
+from facedyn.pipeline._common import as_audio_params, as_fit_params, log, write_json
+from facedyn.pipeline.fit import training_clips
+
+
+# ----------------------------------------------------------------------------------- sweep
+def _validation_split(clips: list, split: Mapping[str, Any], fraction: float):
+    """The training clips cut into a fitting part and a validation part (never test frames).
+
+    A split into clips holds out every ``round(1 / fraction)``-th training clip (the first,
+    the reference, always fits); a half split holds out the last ``fraction`` of every
+    clip's training frames. Returns (fitting clips, [(clip, (start, stop)), ...]).
+    """
+    from facedyn.evaluate.split import SplitParams
+
+    if SplitParams.from_config(split).kind == "clips" and len(clips) >= 2:
+        every = max(2, round(1.0 / fraction))
+        val = [k for k in range(len(clips)) if k % every == every - 1]
+        fit = [c for k, c in enumerate(clips) if k not in val]
+        return fit, [(clips[k], clips[k].frames) for k in val]
+    fit, val = [], []
+    for c in clips:
+        a, b = c.frames
+        cut = a + max(2, round((1.0 - fraction) * (b - a)))
+        fit.append(dataclasses.replace(c, frames=(a, cut)))
+        if cut < b:
+            val.append((c, (cut, b)))
+    return fit, val
+
+
+def _mode_scores(row, prefix: str) -> dict[str, float | None]:
+    """Scores of the model's modes from a table indexed by method, keys ``<prefix><mode>_*``."""
+    keys = ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtosis_gap")
+    out: dict[str, float | None] = {}
+    for method in ("deterministic", "gaussian", "full"):
+        for col in keys:
+            v = float(row.loc[method, col])
+            out[f"{prefix}{method}_{col}"] = v if np.isfinite(v) else None
+    return out
+
+
+def _part_of(model, clip, frames):
+    """A TestPart over ``frames`` of a clip (validation frames of a training clip)."""
+    from facedyn.evaluate.protocol import TestPart
+    from facedyn.evaluate.split import split_audio
+    from facedyn.pipeline._inputs import lips_of, model_columns
+
+    a, b = frames
+    tr = clip.tracks
+    cols = model_columns(tr, model)
+    pts = tr.points[a:b][:, cols].astype(np.float64)
+    mask = tr.valid[a:b][:, cols] & tr.in_segment[a:b][:, None] & np.isfinite(pts).all(axis=2)
+    audio = split_audio(clip.audio, model.fps, a, b)
+    return TestPart(pts, mask, audio, [(0, b - a)], lips=lips_of(tr, model))
+
+
+def sweep_point(
+    train_tracks: list[PathLike],
+    train_sounds: list[PathLike],
+    test_tracks: list[PathLike],
+    test_sounds: list[PathLike],
+    out: PathLike,
+    *,
+    n_det: int | None,
+    n_stoch: int | None,
+    u_dim: int,
+    features: str = "periodogram",
+    audio_params: Mapping[str, Any] | None = None,
+    fit_params: Mapping[str, Any] | None = None,
+    split: Mapping[str, Any],
+    samples: int = 5,
+    seed: int = 0,
+    validation_fraction: float = 0.2,
+) -> dict[str, Any]:
+    """Fit one grid point on the training data less a validation part; score both parts.
+
+    The model (fixed orders, or None: the automatic ones; ``u_dim`` and speech ``features``;
+    no textures) is fitted on the
+    training frames less the validation part (:func:`_validation_split`), scored there
+    (``val_*``: what the sweep chooses on) and on the test clips (``test_*``: reported, never
+    chosen on). A grid point the data cannot support (orders too large) is an honest
+    result, recorded as ``{"error": ...}`` rather than failing the sweep.
+    """
+    from facedyn._progress import Progress
+    from facedyn.errors import FacedynError, IdentificationError
+    from facedyn.evaluate.protocol import EvaluateParams, evaluate_split
+    from facedyn.pipeline._inputs import test_part, training_set
+    from facedyn.synthesis.synthesizer import fit_face_model
+    from facedyn.tracking.params import load_tracks
+
+    ap = dict(audio_params or {}, u_dim=u_dim, features=features)
+    fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False, from_sweep=False)
+    point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim, "features": features}
+    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
+    fit_clips_, val = _validation_split(clips, split, validation_fraction)
+    try:
+        model = fit_face_model(fit_clips_, as_audio_params(ap), as_fit_params(fp))
+    except (IdentificationError, FacedynError) as exc:
+        result = {**point, "error": str(exc)}
+        write_json(out, result)
+        return result
+    train = training_set(fit_clips_, model)
+    ep = EvaluateParams(samples=samples, sippy=False, landmarks="off")
+    tables: dict[str, list] = {"val_": [], "test_": []}
+    with Progress(len(val) + len(test_tracks), f"sweep point {point}", unit="part") as bar:
+        for clip, frames in val:
+            part = _part_of(model, clip, frames)
+            if part.mask.any():
+                ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
+                tables["val_"].append(ev.table.set_index("method"))
+            bar.update()
+        for t, s in zip(test_tracks, test_sounds, strict=True):
+            part, _, _ = test_part(model, load_tracks(t), s, split, landmarks="off")
+            ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
+            tables["test_"].append(ev.table.set_index("method"))
+            bar.update()
+    result = {
+        **point,
+        "n_det_fitted": int(model.system.n_det_),
+        "n_stoch_fitted": int(model.system.n_stoch_),
+        "n_fit_frames": int(train.n_frames),
+        "n_validation_parts": len(tables["val_"]),
+        "shape_components": int(model.shape.n_components_),
+        "corrections": list(model.system.corrections_),
+    }
+    for prefix, rows in tables.items():
+        if rows:
+            result.update(_mode_scores(sum(rows) / len(rows), prefix))
+    write_json(out, result)
+    return result
+
+
+def sweep_summary(
+    points: list[PathLike],
+    model_summary_path: PathLike | None,
+    out: PathLike,
+    heatmap: PathLike,
+    *,
+    params: Mapping[str, Any] | None = None,
+    chosen: PathLike | None = None,
+) -> None:
+    """Table of every grid point, the point the validation criteria choose, and heatmaps.
+
+    The deterministic settings (speech features, ``u_dim``, ``n_det``) are chosen on
+    ``params["criterion_deterministic"]``, then ``n_stoch`` among their points on
+    ``params["criterion_stochastic"]`` (:func:`facedyn.identify.orders.choose`), both on the
+    validation
+    part of the training data; the test scores are reported next to them, never used to
+    choose. Written to ``chosen`` (JSON: ``settings``, what ``model.from_sweep`` fits with,
+    each criterion with the scores that decided it, the grid, and the best point of every
+    speech feature set, so the features compare at their own best settings).
+    ``model_summary_path`` is the main model's ``model.json`` when it does not come from the
+    sweep (its automatic orders are reported and marked), else None.
+    """
+    import pandas as pd
+
+    from facedyn.figures.sweep import plot_sweep_heatmap
+    from facedyn.identify.orders import CRITERIA, SweepParams, choose
+
+    sp = SweepParams.from_config(params)
+    rows = [json.loads(Path(p).read_text()) for p in points]
+    table = pd.DataFrame(rows)
+    if "features" not in table:
+        table["features"] = "periodogram"
+    table = table.sort_values(["features", "u_dim", "n_det", "n_stoch"], na_position="first")
+    with atomic_path(out) as tmp:
+        table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
+    det_key = CRITERIA[sp.criterion_deterministic][0]
+    key = CRITERIA[sp.criterion_stochastic][0]
+    auto = json.loads(Path(model_summary_path).read_text()) if model_summary_path else None
+    valid = table.dropna(subset=[det_key]) if det_key in table else table.iloc[0:0]
+    failed = table["error"].dropna() if "error" in table else pd.Series(dtype=object)
+    if not failed.empty:
+        # a point that cannot be fitted (e.g. too few validation-training frames for its
+        # shape dimension) is a result of the sweep, not a crash: counted, named, drawn grey
+        log.warning(
+            "sweep: %d of %d points could not be fitted (%s)",
+            failed.size,
+            len(table),
+            "; ".join(f"{n}x: {e}" for e, n in failed.value_counts().items()),
+        )
+    choice = choose(table, sp)
+    if chosen is not None:
+
+        def values(col):
+            return sorted(
+                {
+                    None if pd.isna(v) else (int(v) if col != "features" else str(v))
+                    for v in table[col]
+                },
+                key=lambda v: (v is not None, v),
+            )
+
+        doc = {
+            **choice,
+            "grid": {c: values(c) for c in ("features", "u_dim", "n_det", "n_stoch")},
+            "best_per_features": {
+                f: choose(g, sp)["chosen"] for f, g in table.groupby("features", sort=True)
+            },
+            "automatic_orders": None
+            if auto is None
+            else {"n_det": auto.get("n_det"), "n_stoch": auto.get("n_stoch")},
+            "failed_points": int(failed.size),
+            "errors": {str(e): int(n) for e, n in failed.value_counts().items()},
+        }
+        write_json(chosen, doc)
+    shown = valid if not valid.empty else table
+    value = key if key in shown else "val_deterministic_rmse_px"
+    if value not in shown:
+        shown = shown.assign(**{value: np.nan})  # every point failed: an all-grey grid
+    if shown[["n_det", "n_stoch"]].isna().any().any():
+        # automatic orders: one cell per speech feature set and input dimension
+        orders = [
+            f"n_det {'auto' if pd.isna(a) else int(a)}, n_stoch {'auto' if pd.isna(b) else int(b)}"
+            for a, b in zip(shown["n_det"], shown["n_stoch"], strict=True)
+        ]
+        plot_sweep_heatmap(
+            shown.assign(orders=orders),
+            heatmap,
+            x="u_dim",
+            y="features",
+            value=value,
+            facet="orders",
+        )
+        return
+    labels = [f"{f}, u={u}" for f, u in zip(shown["features"], shown["u_dim"], strict=True)]
+    facets = shown.assign(facet=labels)
+    # the main model's orders: its automatic ones, or (from the sweep) the sweep's choice
+    main = auto if auto is not None else (choice["settings"] or {})
+    marks = {}
+    if main.get("n_det") is not None and main.get("n_stoch") is not None:
+        pt = (int(main["n_det"]), int(main["n_stoch"]))
+        marks = {
+            fv: pt
+            for fv, g in facets.groupby("facet")
+            if ((g["n_det"] == pt[0]) & (g["n_stoch"] == pt[1])).any()
+        }
+    plot_sweep_heatmap(
+        facets, heatmap, x="n_det", y="n_stoch", value=value, chosen=marks or None, facet="facet"
+    )
