@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import for_each_clip, write_json
+from facedyn.pipeline._common import PathLike, for_each_clip, write_json
 from facedyn.pipeline.fit import training_clips
 
 

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.figures._style import PathLike
 from facedyn.pipeline._common import (
+    PathLike,
     as_audio_params,
     as_fit_params,
     as_tracking_params,

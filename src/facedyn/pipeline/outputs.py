@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from facedyn.figures._style import PathLike
+from facedyn.pipeline._common import PathLike
 
 
 def list_outputs(config_path: PathLike) -> list[str]:

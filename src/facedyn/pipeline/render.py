@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from facedyn.figures._style import PathLike
+from facedyn.pipeline._common import PathLike
 from facedyn.pipeline.evaluate import _present_model_points, _test_part
 
 

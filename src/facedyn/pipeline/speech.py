@@ -5,8 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import as_audio_params
+from facedyn.pipeline._common import PathLike, as_audio_params
 
 
 def audio_features_clip(

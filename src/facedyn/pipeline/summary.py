@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.figures._style import PathLike
 from facedyn.figures.tables import _comparison_html, _comparison_rows, _html_document
+from facedyn.pipeline._common import PathLike
 
 
 def _unit_table(tables: list[PathLike], units: list[PathLike] | None):

@@ -11,8 +11,7 @@ from typing import Any
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import as_audio_params, as_fit_params, log, write_json
+from facedyn.pipeline._common import PathLike, as_audio_params, as_fit_params, log, write_json
 from facedyn.pipeline.fit import training_clips
 
 

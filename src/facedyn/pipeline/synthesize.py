@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from facedyn.figures._style import PathLike
+from facedyn.pipeline._common import PathLike
 from facedyn.pipeline.evaluate import _test_part
 
 

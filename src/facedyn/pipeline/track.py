@@ -6,8 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import as_tracking_params, write_json
+from facedyn.pipeline._common import PathLike, as_tracking_params, write_json
 
 
 def load_reference(path: PathLike):
