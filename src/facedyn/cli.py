@@ -447,12 +447,143 @@ def _run_grid(args: argparse.Namespace) -> None:
     print(report.summary())
 
 
-#: Every subcommand's ``_add_<name>`` (the lead adds the other engineers' here).
-def _add_live(sub) -> None:
-    """``facedyn live``: its options and runner are in :mod:`facedyn.synthesis.live`."""
-    from facedyn.synthesis import live
+def _add_live(subparsers: argparse._SubParsersAction) -> None:
+    """``facedyn live``: the engine is :func:`facedyn.synthesis.live.run_live`."""
+    p = subparsers.add_parser(
+        "live",
+        help="a talking face that follows speech as it arrives (Y4M / MP4 / trajectories)",
+        description="Drive the model with sound as it arrives: raw PCM on standard input, or a "
+        "sound file paced at real time. Every frame is computed from the newest analysis "
+        "window, stepped through the model and rendered; the latency of each frame is "
+        "measured and summarised on standard error at the end.",
+        epilog="examples:\n"
+        "  facedyn live --model model.npz --audio speech.wav --y4m | ffplay -\n"
+        "  ffmpeg -loglevel error -re -i speech.wav -f s16le -ac 1 -ar 16000 - |\n"
+        "      facedyn live --model model.npz --rate 16000 --out face.mp4\n"
+        "Display policy: frames are never repeated; with --display drop (default) at most\n"
+        "--queue frames wait for standard output (a newer frame pushes the oldest out) and,\n"
+        "without --out, a frame already a frame period late is skipped when a newer one is\n"
+        "ready. The MP4 and the trajectories always hold every frame.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    from facedyn.synthesis.live import PCM_FORMATS, LiveParams
 
-    live.add_parser(sub).set_defaults(func=live.run)
+    d = {f.name: f.default for f in dataclasses.fields(LiveParams)}
+    p.add_argument("--model", type=Path, required=True, help="model file from `facedyn fit`")
+    src = p.add_argument_group("sound (standard input unless --audio)")
+    src.add_argument("--audio", type=Path, help="sound file (or video) instead of stdin")
+    src.add_argument(
+        "--no-pace", action="store_true", help="with --audio: as fast as possible, not real time"
+    )
+    src.add_argument(
+        "--chunk-ms", type=float, default=10.0, help="with --audio: release size (10 ms)"
+    )
+    src.add_argument("--rate", type=int, help="stdin: sample rate in Hz (required for stdin)")
+    src.add_argument("--channels", type=int, default=1, help="stdin: interleaved channels (1)")
+    src.add_argument(
+        "--format", choices=sorted(PCM_FORMATS), default="s16le", help="stdin: sample format"
+    )
+    out = p.add_argument_group("outputs")
+    out.add_argument("--y4m", action="store_true", help="YUV4MPEG2 on stdout (| ffplay -)")
+    out.add_argument("--out", type=Path, help="MP4 (H.264 + AAC) with the sound")
+    out.add_argument("--trajectories", type=Path, help="points, y, u (.npz)")
+    out.add_argument("--latency-json", type=Path, help="latency summary and per-second rows")
+    p.add_argument("--mode", choices=["full", "deterministic", "gaussian"], default=d["mode"])
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--display", choices=["drop", "wait"], default=d["display"])
+    p.add_argument("--queue", type=int, default=d["queue"], help="frames waiting for stdout (2)")
+    p.add_argument("--crf", type=int, default=d["crf"], help="MP4: x264 CRF (18)")
+    p.add_argument("--preset", default=d["preset"], help="MP4: x264 preset (veryfast)")
+    p.set_defaults(func=_run_live)
+
+
+def _live_source(args: argparse.Namespace):
+    from facedyn.errors import ConfigError
+    from facedyn.synthesis.live import FileSource, PcmSource, check_pcm_args
+
+    if args.audio is not None:
+        if args.rate is not None or args.channels != 1 or args.format != "s16le":
+            raise ConfigError(
+                "--rate, --channels and --format describe raw PCM on standard input; a sound "
+                f"file ({args.audio}) carries its own: drop them or drop --audio."
+            )
+        return FileSource(args.audio, paced=not args.no_pace, chunk_ms=args.chunk_ms)
+    if args.no_pace:
+        raise ConfigError("--no-pace applies to --audio FILE; standard input arrives as sent.")
+    if args.rate is None:
+        raise ConfigError(
+            "give --rate (the sample rate of the raw PCM on standard input), or --audio FILE."
+        )
+    check_pcm_args(args.rate, args.channels, args.format)  # before touching stdin
+    if sys.stdin is None or sys.stdin.isatty():
+        raise ConfigError(
+            "standard input is a terminal: pipe raw PCM into it (e.g. `ffmpeg -i speech.wav -f "
+            "s16le -ac 1 -ar 16000 - | facedyn live --rate 16000 ...`) or give --audio FILE."
+        )
+    return PcmSource(sys.stdin.fileno(), args.rate, args.channels, args.format)
+
+
+def _run_live(args: argparse.Namespace) -> int:
+    """Run ``facedyn live`` from parsed arguments; return the exit status.
+
+    0: the stream ended or its consumer closed the pipe (outputs finalised); 2: a usage error,
+    3: a data error (message on stderr, every output removed, see ``facedyn --help``); 130:
+    interrupted (outputs finalised).
+    """
+    from facedyn.errors import ConfigError, FacedynError
+    from facedyn.synthesis.live import LiveParams, run_live
+
+    try:
+        if args.y4m and sys.stdout.isatty():
+            raise ConfigError(
+                "--y4m writes video to standard output, which is a terminal: pipe it into a "
+                "player (`... --y4m | ffplay -`) or drop --y4m."
+            )
+        params = LiveParams(
+            mode=args.mode,
+            seed=args.seed,
+            display=args.display,
+            queue=args.queue,
+            crf=args.crf,
+            preset=args.preset,
+        )
+        if not (args.y4m or args.out or args.trajectories):
+            raise ConfigError(
+                "nothing to write: give --y4m (pipe it into `ffplay -`), --out VIDEO.mp4 "
+                "and/or --trajectories T.npz."
+            )
+        from facedyn.synthesis.synthesizer import load_face_model
+
+        model = load_face_model(args.model)
+        source = _live_source(args)
+        summary = run_live(
+            model,
+            source,
+            params,
+            y4m=sys.stdout.buffer if args.y4m else None,
+            out=args.out,
+            trajectories=args.trajectories,
+            latency_json=args.latency_json,
+            model_path=str(args.model),
+        )
+    except FacedynError as exc:
+        print(f"facedyn live: error: {exc}", file=sys.stderr)
+        return exit_code(exc)
+    except KeyboardInterrupt:
+        print("facedyn live: interrupted; the outputs of this run were removed", file=sys.stderr)
+        return 130
+    for line in summary.lines():
+        print(f"facedyn live: {line}", file=sys.stderr)
+    written = [str(p) for p in (args.out, args.trajectories, args.latency_json) if p]
+    if written:
+        print(f"facedyn live: wrote {', '.join(written)}", file=sys.stderr)
+    if summary.stopped == "consumer closed the pipe":
+        print(
+            f"facedyn live: the consumer of standard output closed the pipe after "
+            f"{summary.displayed} frames; stopped cleanly (outputs hold {summary.frames} frames).",
+            file=sys.stderr,
+        )
+    return 130 if summary.stopped == "interrupted" else 0
 
 
 SUBCOMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
