@@ -590,7 +590,7 @@ def main() -> None:
     mp_import = "from facedyn.tracking.landmarks import _solution; _solution()"
     for refine in (False, True):
         mp_load = (
-            "import numpy as np; from facedyn import landmarks as fl; fl.detect_landmarks("
+            "import numpy as np; from facedyn.tracking import landmarks as fl; fl.detect_landmarks("
             f"np.zeros((64, 64, 3), np.uint8), fl.LandmarkParams(refine={refine}))"
         )
         emit(

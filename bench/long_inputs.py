@@ -77,7 +77,7 @@ def measure(minutes: float, cache: Path, render: bool) -> dict[str, dict[str, fl
     print(f"  track    {res['track']}", flush=True)
     model = folder / "model.npz"
     code = (
-        "from facedyn.pipeline import fit_dataset; "
+        "from facedyn.pipeline.fit import fit_dataset; "
         f"fit_dataset([{str(tracks)!r}], [{str(wav)!r}], [{str(video)!r}], {str(model)!r}, "
         "split={'kind': 'half', 'train_fraction': 0.5}, audio_params={'lead_ms': 0.0})"
     )

@@ -34,7 +34,8 @@ WORKER = textwrap.dedent(
     import numpy as np
     warnings.simplefilter("error")
     from facedyn.errors import FacedynError
-    from facedyn import media, model, synthesis
+    from facedyn.io import media, modelfile as model
+    from facedyn.synthesis import synthesizer as synthesis
 
     target, seed, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     work, limit = Path(sys.argv[4]), int(sys.argv[5])

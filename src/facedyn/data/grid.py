@@ -40,7 +40,7 @@ __all__ = ["DEFAULT_URL", "FetchReport", "download", "fetch_speaker", "read_sums
 #: Files of the corpus record (doi 10.5281/zenodo.3625687); ``{url}/{name}?download=1``.
 DEFAULT_URL = "https://zenodo.org/records/3625687/files"
 #: Sums kept in the repository, one file per speaker.
-SUMS_DIR = Path(__file__).resolve().parents[2] / "data" / "grid"
+SUMS_DIR = Path(__file__).resolve().parents[3] / "data" / "grid"
 _CHUNK = 1 << 20
 _log = get_logger("grid")
 
