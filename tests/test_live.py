@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import av
@@ -45,11 +46,17 @@ def model_file(tmp_path_factory):
 
     rng = np.random.default_rng(7)
     tracks, audio = _dataset(rng, T=900)
-    model = fit_face_model(
-        [TrainingClip(tracks, audio, (0, 600))],
-        AudioParams(lead_ms=25.0),
-        FitParams(textures=False, seed=1),
-    )
+    with warnings.catch_warnings():
+        # 600 frames: the output-error refinement stops at max_iter (it warns, and records
+        # converged=False); these tests are about the live path, not the identification
+        warnings.filterwarnings(
+            "ignore", "oe_refine stopped at max_iter", errors.FacedynConvergenceWarning
+        )
+        model = fit_face_model(
+            [TrainingClip(tracks, audio, (0, 600))],
+            AudioParams(lead_ms=25.0),
+            FitParams(textures=False, seed=1),
+        )
     # textures: smooth random images (even size, as YUV 4:2:0 needs)
     frames = [
         cv2.GaussianBlur(rng.integers(0, 256, (400, 400, 3), dtype=np.uint8), (0, 0), 3)

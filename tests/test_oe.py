@@ -114,6 +114,13 @@ def test_gradient_matches_finite_differences(rng, initial, T):
     np.testing.assert_allclose(g, gn, rtol=1e-5, atol=1e-6 * np.abs(gn).max())
 
 
+#: The warning oe_refine gives when it stops at max_iter (and records converged=False).
+IGNORE_STOPPED_AT_MAX_ITER = (
+    "ignore:oe_refine stopped at max_iter:facedyn.errors.FacedynConvergenceWarning"
+)
+
+
+@pytest.mark.filterwarnings(IGNORE_STOPPED_AT_MAX_ITER)  # max_iter = 1 and 3 stop it on purpose
 @pytest.mark.parametrize("initial", ["rest", "fitted"])
 def test_never_worse_than_the_start(rng, initial):
     sysd = _system(rng)
@@ -139,6 +146,9 @@ def test_unstable_start_is_stabilised_and_the_result_stable(rng):
     assert "outside radius" in r.message and r.cost_end <= r.cost_start
 
 
+# noise-free data: the cost falls towards 0 (7e-13 after 50 iterations) without meeting the
+# relative tolerance; the test is about the initial states, not the optimum
+@pytest.mark.filterwarnings(IGNORE_STOPPED_AT_MAX_ITER)
 def test_rest_reproduces_the_true_initial_state_convention(rng):
     sysd = _system(rng)
     us, ys = _data(rng, sysd, K=5, noise=0.0)
