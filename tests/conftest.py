@@ -1,21 +1,26 @@
-"""Shared fixtures: seeds, the real-data folders (skipped cleanly when absent), temp dirs."""
+"""Shared fixtures: seeds, the real-data folders (skipped cleanly when absent), temp dirs, and
+the evaluation of one synthetic test part that test_protocol, test_claims and test_truth read."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
+#: The one seed tests use unless they loop over several (the ``seed`` fixture; session-scoped
+#: fixtures, which cannot use it, read it here).
+SEED = 20040511
 
 
 @pytest.fixture
 def seed() -> int:
     """The one seed tests use unless they loop over several."""
-    return 20040511
+    return SEED
 
 
 @pytest.fixture
@@ -41,8 +46,77 @@ def daisy_dir() -> Path:
     return d
 
 
-#: Test files that share a session fixture's workflow run (tests/workflow/conftest.py): run on
-#: one worker under ``pytest -n`` (``make test``), so that the run is made once.
+@pytest.fixture(scope="session")
+def split():
+    """A FaceModel fitted on the first half of a synthetic, mostly speech-driven clip with
+    Laplace innovations; its second half scored with some samples marked filled (seed
+    ``split.seed``). Read by test_protocol.py, test_claims.py and test_truth.py: one xdist
+    group (SHARED_RUNS), so that it is computed once."""
+    from scipy.signal import lfilter
+
+    from facedyn.evaluate.protocol import (
+        EvaluateParams,
+        TestPart,
+        TrainingSet,
+        evaluate_split,
+        half_split_units,
+    )
+    from facedyn.io.media import Audio
+    from facedyn.speech.features import AudioParams, frame_periodograms
+    from facedyn.synthesis.synthesizer import FitParams, Synthesizer, TrainingClip, fit_face_model
+    from facedyn.tracking.params import Tracks
+
+    rng = np.random.default_rng(SEED)
+    rate, fps, T = 16000, 50.0, 800
+    n = int(T / fps * rate) + 400
+    gate = np.repeat(rng.random(n // 800 + 1) > 0.4, 800)[:n]
+    x = (rng.standard_normal(n) * gate * 0.2).astype(np.float32)
+    audio = Audio(x, rate)
+    P = frame_periodograms(x, rate, fps, T)
+    drive = (P.mean(axis=1) - P.mean()) / P.std()
+    y1 = lfilter([1.0], [1, -0.7], drive) + lfilter([1], [1, -0.8], rng.laplace(size=T) * 0.15)
+    y2 = lfilter([0.5, 0.3], [1, -0.5], drive) + rng.laplace(size=T) * 0.1
+    l = 24
+    mean = rng.uniform(100, 300, size=(l, 2))
+    B1, B2 = rng.standard_normal((l, 2)), rng.standard_normal((l, 2))
+    pts = mean + y1[:, None, None] * B1 + y2[:, None, None] * B2
+    tr = Tracks(
+        points=pts.astype(np.float32),
+        fps=fps,
+        frame_size=(400, 400),
+        reference_frame=np.zeros((400, 400, 3), np.uint8),
+        reference_points=pts[0].astype(float),
+        point_ids=np.arange(l),
+        fb_error=np.zeros(l, np.float32),
+        mask_polygon=np.zeros((0, 2)),
+    )
+    h = T // 2
+    model = fit_face_model(
+        [TrainingClip(tr, audio, (0, h))],
+        AudioParams(lead_ms=0.0),
+        FitParams(textures=False, seed=1),
+    )
+    u_all = Synthesizer(model).speech_input(audio, n_frames=T)
+    points = tr.points.astype(np.float64)
+    train = TrainingSet(u=[u_all[:h]], points=[points[:h]], groups=[0])
+    truth = points[h:].copy()
+    mask = np.ones(truth.shape[:2], bool)
+    mask[40:60, 3] = False  # filled samples: whatever they hold must not count
+    truth[40:60, 3] = 1e6
+    truth[100:110] = np.nan  # frames outside the tracked segments
+    mask[100:110] = False
+    part = TestPart(
+        truth, mask, Audio(x[int(h / fps * rate) :], rate), half_split_units(T - h, fps, 1.0)
+    )
+    params = EvaluateParams(samples=20, sippy=False)
+    result = evaluate_split(model, train, part, params, seed=SEED)
+    return SimpleNamespace(
+        model=model, train=train, part=part, result=result, fps=fps, h=h, params=params, seed=SEED
+    )
+
+
+#: Test files that share a session fixture (a workflow run of tests/workflow/conftest.py, or
+#: ``split`` above): run on one worker under ``pytest -n`` (``make test``), so that it is made once.
 SHARED_RUNS = {
     "test_workflow.py": "tiny_run",
     "test_reruns.py": "tiny_run",
@@ -50,6 +124,9 @@ SHARED_RUNS = {
     "test_cli_equivalence.py": "tiny_run",
     "test_datasets.py": "two_datasets",
     "test_slurm_datasets.py": "two_datasets",
+    "test_protocol.py": "split",
+    "test_claims.py": "split",
+    "test_truth.py": "split",
 }
 #: The longest groups first, so that two workers end together (measured with --durations).
 FIRST = ("two_datasets", "tiny_run", "test_readme.py", "test_slurm_harness.py")

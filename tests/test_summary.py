@@ -120,3 +120,41 @@ def test_figure_and_html_are_written_and_rerun_identically(tables, tmp_path):
     assert outs[0] == outs[1]
     html = (tmp_path / "one" / "m.html").read_text()
     assert "over 5 dataset(s)" in html and all(f"<h3>{n}:" in html for n in names)
+
+
+def test_summarize_writes_intervals_claims_and_html(tmp_path, rng):
+    import pandas as pd
+
+    from facedyn.pipeline.summary import summarize
+
+    units = []
+    for clip in ("c1", "c2", "c3"):
+        d = tmp_path / clip
+        d.mkdir()
+        rows = []
+        for u in range(4):
+            for method, es in (("deterministic", 2.0), ("gaussian", 1.6), ("full", 1.5)):
+                rows.append(
+                    {
+                        "unit": u,
+                        "start": 25 * u,
+                        "stop": 25 * u + 25,
+                        "method": method,
+                        "energy_score": es + rng.normal(0, 0.05),
+                        "rmse_px": 1.0 + (method != "deterministic") * 0.3,
+                        "aperture_corr": 0.6,
+                    }
+                )
+        pd.DataFrame(rows).to_csv(d / "units.tsv", sep="\t", index=False)
+        units.append(d / "units.tsv")
+    model = tmp_path / "model.json"
+    model.write_text('{"innovation_kurtosis": [4.0], "innovation_normality_p": [1e-6]}')
+    out, claims, html = tmp_path / "m.tsv", tmp_path / "c.tsv", tmp_path / "m.html"
+    summarize([], out, units=units, model_json=model, claims=claims, html=html, n_resamples=300)
+    t = pd.read_csv(out, sep="\t").set_index(["method", "metric"])
+    row = t.loc[("gaussian", "energy_score")]
+    assert row["test_clips"] == 3 and row["units"] == 12
+    assert row["reading"] == "reference better"  # full (1.5) beats gaussian (1.6)
+    c = pd.read_csv(claims, sep="\t").set_index("id")
+    assert bool(c.loc["full_beats_gaussian_energy_score", "holds"])
+    assert "reference" in html.read_text() or "full wins" in html.read_text()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -160,3 +161,87 @@ def test_from_sweep_reads_the_file_and_refuses_to_fit_without_it(tmp_path):
     path.write_text("{")
     with pytest.raises(ConfigError, match=re.escape(f"{path}: not JSON")):
         _sweep_choice(path, {}, {}, GRID)
+
+
+def test_sweep_validation_never_uses_test_frames():
+    from facedyn.pipeline.sweep import _validation_split
+
+    clips = [SimpleNamespace(frames=(0, 75), name=k) for k in range(10)]
+    fit, val = _validation_split(clips, {"kind": "clips"}, 0.2)
+    assert [c.name for c, _ in val] == [4, 9] and len(fit) == 8 and fit[0].name == 0
+    from facedyn.synthesis.synthesizer import TrainingClip
+
+    half = [TrainingClip(tracks=None, audio=None, frames=(0, 250))]
+    fit, val = _validation_split(half, {"kind": "half", "train_fraction": 0.5}, 0.2)
+    assert fit[0].frames == (0, 200) and val[0][1] == (200, 250)
+
+
+def test_sweep_summary_chooses_on_validation_and_reports_features(tmp_path):
+    import json
+
+    from facedyn.pipeline.sweep import sweep_summary
+
+    points = []
+    for k, (feat, u, val, test) in enumerate(
+        [("periodogram", 4, 3.0, 2.0), ("mfcc", 4, 2.5, 2.9), ("mfcc", 16, 2.7, 1.0)]
+    ):
+        p = tmp_path / f"p{k}.json"
+        p.write_text(
+            json.dumps(
+                {
+                    "n_det": None,
+                    "n_stoch": None,
+                    "u_dim": u,
+                    "features": feat,
+                    "val_deterministic_rmse_px": val,
+                    "test_deterministic_rmse_px": test,
+                    "val_full_energy_score": 1.0,
+                }
+            )
+        )
+        points.append(p)
+    model = tmp_path / "model.json"
+    model.write_text('{"n_det": 3, "n_stoch": 15}')
+    chosen = tmp_path / "chosen.json"
+    sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    doc = json.loads(chosen.read_text())
+    # the lowest validation score wins, not the lowest test score; automatic orders stay so
+    assert doc["settings"] == {"features": "mfcc", "u_dim": 4, "n_det": None, "n_stoch": None}
+    assert doc["deterministic"]["criterion"] == "deterministic_rmse_px"
+    assert doc["stochastic"]["criterion"] == "full_energy_score"
+    assert doc["best_per_features"]["periodogram"]["val_deterministic_rmse_px"] == 3.0
+    assert doc["grid"] == {
+        "features": ["mfcc", "periodogram"],
+        "u_dim": [4, 16],
+        "n_det": [None],
+        "n_stoch": [None],
+    }
+    assert doc["automatic_orders"] == {"n_det": 3, "n_stoch": 15}
+    assert (tmp_path / "h.png").stat().st_size > 0
+    # from the sweep (model.from_sweep): no main model to report, the choice is marked
+    sweep_summary(points, None, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    assert json.loads(chosen.read_text())["automatic_orders"] is None
+
+
+def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
+    """A sweep whose every point failed (too few frames) is reported, not a crash."""
+    import json
+
+    from facedyn.pipeline.sweep import sweep_summary
+
+    err = "DynamicICA needs at least 100 innovation samples for 10 channels, got T=80"
+    points = []
+    for k, nd in enumerate((2, 8)):
+        p = tmp_path / f"p{k}.json"
+        p.write_text(
+            json.dumps({"n_det": nd, "n_stoch": 4, "u_dim": 4, "features": "mfcc", "error": err})
+        )
+        points.append(p)
+    model = tmp_path / "model.json"
+    model.write_text('{"n_det": 2, "n_stoch": 4}')
+    chosen = tmp_path / "chosen.json"
+    sweep_summary(points, model, tmp_path / "s.tsv", tmp_path / "h.png", chosen=chosen)
+    doc = json.loads(chosen.read_text())
+    assert doc["chosen"] is None and doc["settings"] is None
+    assert doc["failed_points"] == 2 and doc["errors"] == {err: 2}
+    assert (tmp_path / "h.png").stat().st_size > 0

@@ -1,0 +1,156 @@
+"""Tests of facedyn.evaluate.protocol: the paper's protocol on one test part (the ``split``
+fixture of conftest.py), cold and observed start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facedyn.errors import InvalidSignalError
+from facedyn.evaluate.metrics import rmse_px
+from facedyn.evaluate.protocol import (
+    COLUMNS,
+    METHODS,
+    evaluate_split,
+    fit_baselines,
+    half_split_units,
+)
+
+
+def test_evaluate_split_table_has_every_method_and_is_finite(split):
+    tab = split.result.table
+    expected = [m for m in METHODS if not m.startswith("n4sid_sippy")]
+    assert list(tab["method"]) == expected
+    assert "n4sid_sippy" in split.result.meta["skipped"]
+    assert list(tab.columns) == ["method", *COLUMNS]
+    row = tab.set_index("method")
+    assert row.loc["truth", "rmse_px"] == 0.0 and row.loc["truth", "energy_score"] == 0.0
+    assert row.loc["gaussian", "samples"] == 20 and row.loc["deterministic", "samples"] == 1
+    assert row.loc["full", "diversity_px"] > 0 and row.loc["deterministic", "diversity_px"] == 0
+    model_rows = row.loc[["deterministic", "gaussian", "full", "lagged_ridge", "arx"]]
+    undefined = ["aperture_corr_landmarks", "pit_deviation"]  # no landmarks; point forecasts
+    assert np.isfinite(model_rows.drop(columns=undefined).to_numpy(float)).all()
+    assert np.isfinite(row.loc[["gaussian", "full"], "pit_deviation"]).all()
+    # NaN only where documented (the mean shape never moves; no landmark truth here)
+    for method, notes in split.result.meta["undefined"].items():
+        nan_cols = [c for c in COLUMNS if np.isnan(float(row.loc[method, c]))]
+        assert all(any(n.startswith(c) for n in notes) for c in nan_cols), (method, nan_cols)
+
+
+def test_filled_samples_and_frames_outside_segments_are_excluded_and_counted(split):
+    meta = split.result.meta
+    assert meta["excluded"] == {
+        "frames_outside_segments": 10,
+        "filled_samples": 20,
+        "samples_in_segments": 390 * 24,
+    }
+    row = split.result.table.set_index("method")
+    assert row.loc["full", "rmse_px"] < 10  # the 1e6 of the filled samples never entered
+    assert np.isnan(split.result.per_point_error["full"][100:110]).all()
+
+
+def test_the_sampled_model_beats_its_mean_on_the_energy_score(split):
+    """A proper score rewards the spread the point forecast lacks; RMSE does the reverse."""
+    row = split.result.table.set_index("method")
+    assert row.loc["full", "energy_score"] < row.loc["deterministic", "energy_score"]
+    assert row.loc["deterministic", "rmse_px"] < row.loc["full", "rmse_px"]
+    assert row.loc["full", "rmse_px"] < 0.5 * row.loc["mean_shape", "rmse_px"]
+    assert row.loc["deterministic", "aperture_corr"] > 0.8
+    assert row.loc["full", "coverage_90"] > 0.5 and row.loc["deterministic", "coverage_90"] == 0.0
+    # the sampled baselines are dispersed like their residuals: better ES than their mean
+    assert row.loc["lagged_ridge_sampled", "energy_score"] < row.loc["lagged_ridge", "energy_score"]
+
+
+def test_units_are_the_blocks_of_the_half_split(split):
+    units = split.result.units
+    assert sorted(set(units["unit"])) == list(range(8))
+    assert set(units.groupby("unit")["method"].count()) == {len(split.result.table)}
+    first = units[units["unit"] == 0].iloc[0]
+    assert (first["start"], first["stop"]) == (0, 50)
+    assert half_split_units(420, 50.0, 1.0)[-1] == (350, 420)  # remainder < half a block joins
+    assert half_split_units(430, 50.0, 1.0)[-1] == (400, 430)
+
+
+def test_evaluation_save_is_byte_identical_and_reproducible(split, tmp_path):
+    names = ("t.tsv", "m.json", "u.tsv")
+    a = [tmp_path / f"a{n}" for n in names]
+    b = [tmp_path / f"b{n}" for n in names]
+    split.result.save(*a)
+    again = evaluate_split(split.model, split.train, split.part, split.params, seed=split.seed)
+    again.save(*b)
+    for x, y in zip(a, b, strict=True):
+        assert x.read_bytes() == y.read_bytes(), x.name
+    import json
+
+    doc = json.loads(a[1].read_text())
+    mean_row = next(r for r in doc["table"] if r["method"] == "mean_shape")
+    assert mean_row["aperture_corr"] is None  # NaN -> null, documented in meta.undefined
+
+
+def test_baselines_fitted_once_give_the_same_evaluation(split):
+    fitted = fit_baselines(split.model, split.train, split.params)
+    other = evaluate_split(
+        split.model, split.train, split.part, split.params, seed=split.seed, baselines=fitted
+    )
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(other.table, split.result.table)
+    only = evaluate_split(
+        split.model, split.train, split.part, split.params, seed=1, include_baselines=False
+    )
+    assert list(only.table["method"]) == ["truth", "deterministic", "gaussian", "full"]
+
+
+def test_evaluate_split_bad_inputs(split):
+    from facedyn.evaluate.protocol import TestPart, TrainingSet
+
+    p = split.part
+    with pytest.raises(InvalidSignalError, match="the model has"):
+        evaluate_split(
+            split.model,
+            split.train,
+            TestPart(p.points[:, :-1], p.mask[:, :-1], p.audio, p.units),
+            split.params,
+        )
+    with pytest.raises(InvalidSignalError, match="no test sample is measured"):
+        evaluate_split(
+            split.model,
+            split.train,
+            TestPart(p.points, np.zeros_like(p.mask), p.audio, p.units),
+            split.params,
+        )
+    with pytest.raises(InvalidSignalError, match="frames but points"):
+        TrainingSet(u=[np.zeros((5, 4))], points=[np.zeros((6, 24, 2))], groups=[0])
+    with pytest.raises(InvalidSignalError, match="outside"):
+        TestPart(p.points, p.mask, p.audio, [(0, 10**6)])
+
+
+def test_observed_start_protocol_scores_both_protocols_on_the_same_frames(split):
+    from facedyn.evaluate.protocol import evaluate_observed
+
+    obs = evaluate_observed(
+        split.model,
+        split.train,
+        split.part,
+        split.params,
+        seed=split.seed,
+        baselines=fit_baselines(split.model, split.train, split.params),
+    )
+    n0 = round(0.2 * split.fps)
+    assert obs.meta["n_observed"] == n0 and obs.meta["scored_from"] == n0
+    tab = obs.table.set_index(["protocol", "method"])
+    assert list(obs.table.columns) == ["protocol", "method", *COLUMNS]
+    assert set(obs.table["protocol"]) == {"cold", "observed"}
+    for m in ("deterministic", "full", "mean_shape", "arx"):
+        assert np.isfinite(tab.loc[("observed", m), "rmse_px"])
+    # a baseline's observed version is its prediction plus a constant: same motion scores
+    for m in ("mean_shape", "lagged_ridge"):
+        for c in ("rmse_motion_px", "energy_score_motion", "velocity_error_px"):
+            assert tab.loc[("observed", m), c] == pytest.approx(tab.loc[("cold", m), c])
+    # the cold rows are the cold start scored on the frames after the window
+    det = split.result.synth["deterministic"][n0:]
+    truth = split.part.points[n0:]
+    m = split.part.mask[n0:] & np.isfinite(truth).all(axis=2)
+    assert tab.loc[("cold", "deterministic"), "rmse_px"] == pytest.approx(
+        rmse_px(np.where(m[:, :, None], np.nan_to_num(truth), 0.0), det, m)
+    )
