@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from scipy.signal import lfilter
+from scipy.signal import dlsim, lfilter
 
 from facedyn.errors import (
     AudioFeatureError,
@@ -82,13 +82,41 @@ def fitted():
 
 
 def test_model_explains_the_training_motion(fitted):
-    model, tracks, _, _ = fitted
+    model, tracks, audio, _ = fitted
     assert isinstance(model, FaceModel)
     assert model.n_points == tracks.points.shape[1]
     np.testing.assert_array_equal(model.point_ids, tracks.point_ids)
     assert model.shape.n_components_ == 2  # two generating directions, 95 % variance
     assert model.system.n_det_ >= 1
     assert model.triangles.shape[1] == 3 and model.triangles.max() < model.n_points
+    # the speech-driven response alone reproduces most of the motion, on the half it was
+    # fitted on and on the held-out half (R^2 against each half's mean shape)
+    T = tracks.points.shape[0]
+    det = Synthesizer(model, mode="deterministic").synthesize(audio, n_frames=T).points[0]
+    truth = tracks.points.astype(np.float64)
+    for part in (slice(0, T // 2), slice(T // 2, T)):
+        residual = ((truth[part] - det[part]) ** 2).sum()
+        assert 1 - residual / ((truth[part] - truth[part].mean(axis=0)) ** 2).sum() > 0.75
+    # the innovations are heavy-tailed like the Laplace noise in them: at 600 frames a
+    # Gaussian's excess kurtosis would be 0 +- 0.2
+    assert np.all(model.ica.kurtosis_ > 1.0)
+
+
+def test_deterministic_synthesis_is_the_identified_system_simulated(fitted):
+    """Eq. (3) with e = 0, from the rest state of the first input, then eq. (2): the same
+    motion as scipy's simulation of the identified (A_d, B_d, C_d, D_d) on the same u."""
+    model, _, _, test_audio = fitted
+    s = model.system
+    det = Synthesizer(model, mode="deterministic").synthesize(test_audio)
+    u = Synthesizer(model).speech_input(test_audio)
+    np.testing.assert_array_equal(det.u, u)
+    uc = u - s.u_mean_
+    x0 = np.linalg.solve(np.eye(s.n_det_) - s.A_d_, s.B_d_ @ uc[0])
+    _, y, _ = dlsim((s.A_d_, s.B_d_, s.C_d_, s.D_d_, 1.0 / FPS), uc, x0=x0)
+    np.testing.assert_allclose(det.y[0], y + s.y_mean_, rtol=0, atol=1e-9)
+    W, mean = model.shape.components_.T, model.shape.mean_  # eq. (2): s = s_mean + W y
+    points = mean + ((y + s.y_mean_) @ W.T).reshape(-1, model.n_points, 2)
+    np.testing.assert_allclose(det.points[0], points, rtol=0, atol=1e-9)
 
 
 def test_save_load_gives_identical_trajectories(fitted, tmp_path):
