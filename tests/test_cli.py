@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import re
+import shutil
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import pytest
 
+import facedyn
 from facedyn import __version__
 from facedyn.cli import build_parser, main
 from facedyn.errors import FacedynConvergenceWarning
@@ -30,11 +35,69 @@ def test_every_subcommand_has_help(command, capsys):
     assert "usage: facedyn " + command in capsys.readouterr().out
 
 
-def test_console_script_is_installed():
-    out = subprocess.run(
-        [sys.executable, "-m", "facedyn", "--version"], capture_output=True, text=True
+def _console_script() -> str:
+    """The ``facedyn`` entry point installed beside this interpreter (``[project.scripts]``)."""
+    script = shutil.which("facedyn", path=str(Path(sys.executable).parent))
+    assert script is not None, (
+        f"no facedyn console script in {Path(sys.executable).parent}: install the package "
+        "(make install, or pip install -e .) into the environment that runs the tests"
     )
-    assert out.returncode == 0 and __version__ in out.stdout
+    return script
+
+
+#: The two ways to start the command line: the console script, and ``python -m facedyn``
+#: (the workflow's shell rules).
+LAUNCHERS = {
+    "console-script": lambda: [_console_script()],
+    "-m": lambda: [sys.executable, "-m", "facedyn"],
+}
+
+
+def _run(launcher: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """Run ``facedyn *args`` in a fresh process on the facedyn under test (its ``src`` first
+    on PYTHONPATH, so that the installed script imports this tree, not another checkout)."""
+    src = str(Path(facedyn.__file__).resolve().parents[1])
+    path = [src, *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
+    env = os.environ | {"PYTHONPATH": os.pathsep.join(path)}
+    return subprocess.run(
+        [*LAUNCHERS[launcher](), *args], capture_output=True, text=True, cwd=cwd, env=env
+    )
+
+
+def test_console_script_lists_every_sub_command_and_refuses_a_bad_option(tmp_path):
+    out = _run("console-script", "--help", cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.startswith("usage: facedyn ")
+    listed = re.findall(r"^ {4}(\S+)", out.stdout, flags=re.M)  # the COMMAND list
+    assert listed == list(build_parser()._subparsers._group_actions[0].choices)
+    # a bad option after a real sub-command: usage error 2 naming the option, no traceback
+    table = tmp_path / "m.tsv"
+    table.write_text("method\trmse_px\nfull\t1.0\n")
+    out = _run(
+        "console-script", "summarize", str(table), "--out", "s.tsv", "--no-such-opt", cwd=tmp_path
+    )
+    assert (out.returncode, out.stdout) == (2, "")
+    assert out.stderr.startswith("usage: facedyn ")
+    assert out.stderr.endswith("error: unrecognized arguments: --no-such-opt\n")
+    assert not (tmp_path / "s.tsv").exists()
+
+
+@pytest.mark.parametrize("launcher", LAUNCHERS)
+def test_console_script_runs_sub_commands_and_passes_their_exit_status(launcher, tmp_path):
+    out = _run(launcher, "--version", cwd=tmp_path)
+    assert (out.returncode, out.stdout, out.stderr) == (0, f"facedyn {__version__}\n", "")
+    table = tmp_path / "m.tsv"
+    table.write_text("method\trmse_px\nfull\t1.0\ndeterministic\t2.0\n")
+    out = _run(launcher, "-q", "summarize", str(table), "--out", "s.tsv", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    import pandas as pd
+
+    row = pd.read_csv(tmp_path / "s.tsv", sep="\t").set_index("method").loc["deterministic"]
+    assert (row["metric"], row["value"], row["diff"]) == ("rmse_px", 2.0, 1.0)  # against full
+    # a data error: exit status 3 through the script, the file named, no traceback
+    missing = tmp_path / "nope.mp4"
+    out = _run(launcher, "track", str(missing), "--out", "t.npz", cwd=tmp_path)
+    assert out.returncode == 3 and str(missing) in out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "t.npz").exists()
 
 
 def test_data_error_exits_3_with_message_and_no_traceback(tmp_path, capsys):
