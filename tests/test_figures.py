@@ -244,10 +244,24 @@ def test_error_field_arrows_point_from_truth_to_synthesis(image, points, capture
     assert fig.axes[1].get_ylabel() == "error magnitude (px)"
 
 
-def test_error_field_accepts_grey_image(tmp_path, image, points):
+def test_error_field_accepts_grey_image(image, points, capture):
     truth, synth = points
-    plot_error_field(image[..., 0], truth, synth, tmp_path / "g.png", frame_index=0)
-    assert (tmp_path / "g.png").stat().st_size > 1000
+    grey = image[..., 0]
+    plot_error_field(grey, truth, synth, "unused.png", frame_index=0)
+    (fig,) = capture
+    ax = fig.axes[0]
+    # the grey frame is drawn as it is, in grey levels 0..255, at its pixel coordinates
+    (im,) = ax.images
+    x0, x1, y1, y0 = (round(v + 0.5) for v in im.get_extent())
+    np.testing.assert_array_equal(im.get_array(), grey[y0:y1, x0:x1])
+    assert im.get_cmap().name == "gray" and im.get_clim() == (0, 255)
+    assert 0 <= x0 < truth[:, 0].min() and truth[:, 0].max() < x1 <= W
+    assert 0 <= y0 < truth[:, 1].min() and truth[:, 1].max() < y1 <= H
+    # one arrow per point, from the data to the synthesis (scale 1)
+    (q,) = [c for c in ax.collections if isinstance(c, Quiver)]
+    np.testing.assert_allclose(q.get_offsets(), truth)
+    np.testing.assert_allclose(np.column_stack([q.U, q.V]), synth - truth)
+    assert "frame 0" in ax.get_title()
 
 
 @pytest.mark.parametrize(
