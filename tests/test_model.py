@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 import math
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -176,9 +177,59 @@ def test_header_contents(saved):
         assert name in registered_components()
 
 
-def test_loads_without_pickle(saved):
+def test_loads_without_pickle(saved, model, monkeypatch):
+    """load_model reads the file with numpy.load(allow_pickle=False) and never unpickles:
+    with pickle disabled the round trip is still exact."""
     with np.load(saved, allow_pickle=False) as npz:
         assert "__header__" in npz.files and npz["__header__"].dtype == np.uint8
+    real_load, calls = np.load, []
+
+    def load(*args, **kwargs):
+        calls.append(kwargs.get("allow_pickle", False))
+        if calls[-1]:
+            raise AssertionError("load_model called numpy.load with allow_pickle=True")
+        return real_load(*args, **kwargs)
+
+    def no_unpickling(*args, **kwargs):
+        raise AssertionError("load_model unpickled something")
+
+    monkeypatch.setattr(np, "load", load)
+    for name in ("load", "loads", "Unpickler"):
+        monkeypatch.setattr(pickle, name, no_unpickling)
+    loaded = load_model(saved)
+    assert calls == [False]
+    _same(model.components, loaded.components, "components")
+    _same(model.arrays, loaded.arrays, "arrays")
+    assert loaded.metadata == model.metadata
+
+
+#: Set by :func:`_unpickled`: whether a :class:`_Payload` was unpickled.
+_UNPICKLED: list[bool] = []
+
+
+def _unpickled() -> list:
+    _UNPICKLED.append(True)
+    return []
+
+
+class _Payload:
+    """Unpickling it calls :func:`_unpickled` (what a hostile model file would run)."""
+
+    def __reduce__(self):
+        return (_unpickled, ())
+
+
+def test_a_pickled_entry_is_refused_not_unpickled(saved, tmp_path):
+    _UNPICKLED.clear()
+    bad = tmp_path / "pickled.npz"
+    entries = _entries(saved)
+    np.savez(bad, **entries, payload=np.array([_Payload()], dtype=object), allow_pickle=True)
+    with pytest.raises(CorruptModelError, match=r"pickled\.npz: not a readable \.npz model"):
+        load_model(bad)
+    assert _UNPICKLED == []
+    with np.load(bad, allow_pickle=True) as npz:  # the payload does run when unpickled
+        npz["payload"]
+    assert _UNPICKLED == [True]
 
 
 # --- save errors -------------------------------------------------------------------------
