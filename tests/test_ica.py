@@ -120,6 +120,17 @@ def test_deterministic_for_fixed_seed(mixed, seed):
     a = DynamicICA(random_state=seed).fit(X)
     b = DynamicICA(random_state=seed).fit(X)
     np.testing.assert_array_equal(a.mixing_, b.mixing_)
+    # another seed starts FastICA elsewhere: other iterates, the same separation
+    c = DynamicICA(random_state=seed + 1).fit(X)
+    assert not np.array_equal(a.mixing_, c.mixing_)
+    assert amari_index(c.mixing_, a.mixing_) < 1e-3
+    # the sampler draws from the generator it is given, the same for the same seed
+    np.testing.assert_array_equal(
+        a.sample(50, np.random.default_rng(seed)), b.sample(50, np.random.default_rng(seed))
+    )
+    assert not np.allclose(
+        a.sample(50, np.random.default_rng(seed)), a.sample(50, np.random.default_rng(seed + 1))
+    )
 
 
 # --- densities and sampling -------------------------------------------------------------
