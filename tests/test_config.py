@@ -8,12 +8,31 @@ from pathlib import Path
 import pytest
 import yaml
 
-from facedyn.config import load_clips, validate_config
+import facedyn
+from facedyn.config import load_clips, schema_path, validate_config
 from facedyn.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
-SCHEMA = REPO / "workflow/schemas/config.schema.yaml"
-CLIPS_SCHEMA = REPO / "workflow/schemas/clips.schema.yaml"
+SCHEMA = schema_path("config")
+CLIPS_SCHEMA = schema_path("clips")
+
+
+@pytest.mark.parametrize("name", ["config", "clips"])
+def test_schemas_are_package_data_and_the_workflow_links_to_them(name):
+    """One file per schema: inside the package (the command line finds it with
+    importlib.resources, installed or not), and workflow/schemas/ holds relative links to it
+    (the workflow reads them without importing facedyn)."""
+    packaged = Path(facedyn.__file__).parent / "schemas" / f"{name}.schema.yaml"
+    assert schema_path(name) == packaged and packaged.is_file()
+    assert not packaged.is_symlink()
+    link = REPO / "workflow" / "schemas" / f"{name}.schema.yaml"
+    assert link.is_symlink() and not Path(link.readlink()).is_absolute()
+    assert link.resolve() == packaged.resolve()
+
+
+def test_unknown_schema_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"nope\.schema\.yaml is missing"):
+        schema_path("nope")
 
 
 @pytest.fixture

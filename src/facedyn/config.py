@@ -1,9 +1,12 @@
 """Validation of the workflow configuration and the clip table.
 
-The command line reads ``--config`` files with :func:`read_config` against the same schema
-(``workflow/schemas/config.schema.yaml``) that the workflow validates with
-``snakemake.utils.validate`` first thing in ``workflow/rules/common.smk``; in both, a
-misspelled key or an out-of-range value stops the run with a message naming the key.
+The schemas ship inside the package (``facedyn/schemas/config.schema.yaml`` and
+``clips.schema.yaml``, package data of the wheel); ``workflow/schemas/`` holds symbolic links
+to them, which the workflow validates with first thing in ``workflow/rules/common.smk``,
+without importing facedyn. The command line reads ``--config`` files with :func:`read_config`
+against the same schema, found with :mod:`importlib.resources`, so an installed facedyn
+validates a config outside any checkout. In both, a misspelled key or an out-of-range value
+stops the run with a message naming the key.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import copy
 import os
 from collections.abc import Mapping
+from importlib.resources import files
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,28 +29,26 @@ if TYPE_CHECKING:
 __all__ = ["load_clips", "load_schema", "read_config", "schema_path", "validate_config"]
 
 
-#: The workflow's schemas (``workflow/schemas``), beside the package in a source checkout.
-SCHEMAS = Path(__file__).resolve().parents[2] / "workflow" / "schemas"
-
-
 def schema_path(name: str) -> Path:
-    """Path of the workflow's ``{name}.schema.yaml`` (``config`` or ``clips``).
+    """Path of the package's ``schemas/{name}.schema.yaml`` (``config`` or ``clips``).
 
-    The command line validates ``--config`` files against the same schema as the workflow, so
-    a config means the same in both.
+    The command line validates ``--config`` files against the same schema as the workflow
+    (whose ``workflow/schemas/`` links to these files), so a config means the same in both.
 
     Raises
     ------
     ConfigError
-        facedyn is not installed from a source checkout (the schemas are not beside it).
+        No such schema in the installed package (an unknown ``name``, or an installation
+        without its package data).
     """
-    path = SCHEMAS / f"{name}.schema.yaml"
-    if not path.is_file():
+    res = files("facedyn") / "schemas" / f"{name}.schema.yaml"
+    if not res.is_file():
         raise ConfigError(
-            f"the workflow schema {path} is missing: install facedyn from its source checkout "
-            "(`make install`), which holds workflow/schemas."
+            f"the schema {name}.schema.yaml is missing from the installed facedyn "
+            f"({files('facedyn')}); reinstall it (`pip install .` from a checkout ships "
+            "facedyn/schemas as package data)."
         )
-    return path
+    return Path(str(res))
 
 
 def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
