@@ -48,9 +48,8 @@ from facedyn._progress import configure_logging, get_logger
 from facedyn.config import load_clips, schema_path, validate_config
 from facedyn.evaluate.bootstrap import PairedBootstrap
 from facedyn.evaluate.protocol import evaluate_split
-from facedyn.pipeline._common import as_audio_params, as_fit_params
+from facedyn.pipeline._common import as_audio_params, as_evaluate_params, as_fit_params
 from facedyn.pipeline._inputs import test_part, training_points
-from facedyn.pipeline.evaluate import _as_evaluate_params
 from facedyn.pipeline.fit import _sweep_choice, training_clips
 from facedyn.synthesis.synthesizer import FitParams, fit_face_model, load_face_model
 from facedyn.tracking.params import load_tracks
@@ -225,7 +224,7 @@ def main() -> None:
     )
     if record is not None:
         log.info("ablation: settings from the sweep (%s): %s", chosen, record["settings"])
-    ep = _as_evaluate_params(cfg["evaluate"])
+    ep = as_evaluate_params(cfg["evaluate"])
     if args.landmarks_off:
         ep = dataclasses.replace(ep, landmarks="off")
     seed = int(cfg["synthesis"]["seed"])

@@ -1,5 +1,6 @@
-"""Each default has one home, the parameter dataclass of its stage: the workflow's schema,
-config/README.md and the command line's options must agree with it."""
+"""Each default has one home, the parameter dataclass of its stage: config/README.md and the
+command line's options must agree with it (tests/test_params_schema.py holds the schema to
+it, key by key: defaults, types and bounds)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ import yaml
 
 from facedyn.cli import build_parser
 from facedyn.config import load_schema, schema_path
-from facedyn.evaluate.protocol import EvaluateParams
+from facedyn.data.demo import DemoParams
+from facedyn.evaluate.params import EvaluateParams
 from facedyn.evaluate.split import SplitParams
 from facedyn.identify.orders import SweepParams
 from facedyn.speech.features import AudioParams
@@ -28,12 +30,16 @@ SECTIONS = {
     "split": SplitParams,
     "evaluate": EvaluateParams,
     "sweep": SweepParams,
+    "demo": DemoParams,
 }
+#: Sections only the workflow reads (no stage has a dataclass for them): the schema's default.
+WORKFLOW_ONLY = ("jobs",)
 #: The subcommands that take each section's options (every key is an option there).
 COMMANDS = {
     "track": ["tracking"],
     "fit": ["tracking", "audio", "model"],
     "synthesize": ["synthesis"],
+    "demo-clip": ["demo"],
 }
 
 
@@ -45,35 +51,29 @@ def _schema(section):
     return load_schema(schema_path("config"))["properties"][section]["properties"]
 
 
-@pytest.mark.parametrize("section", sorted(SECTIONS))
-def test_schema_defaults_are_the_dataclass_defaults(section):
-    fields = {f.name: f.default for f in dataclasses.fields(SECTIONS[section])}
-    props = _schema(section)
-    assert set(props) == set(fields), f"{section}: schema keys and dataclass fields differ"
-    for key, sub in props.items():
-        assert _plain(sub["default"]) == _plain(fields[key]), f"{section}.{key}"
-
-
 def test_config_readme_table_shows_the_dataclass_defaults():
     rows = re.findall(
         r"^\| `([a-z_]+)\.([a-z_]+)` \| ([^|]+) \|", (REPO / "config/README.md").read_text(), re.M
     )
     seen = set()
     for section, key, text in rows:
-        if section not in SECTIONS:
-            continue
         value = yaml.safe_load(text.strip().strip("`"))
-        default = {f.name: f.default for f in dataclasses.fields(SECTIONS[section])}[key]
+        if section in WORKFLOW_ONLY:
+            default = _schema(section)[key]["default"]
+        else:
+            default = {f.name: f.default for f in dataclasses.fields(SECTIONS[section])}[key]
         assert _plain(value) == _plain(default), f"config/README.md: {section}.{key} = {text}"
         seen.add((section, key))
-    assert seen == {(s, f.name) for s, c in SECTIONS.items() for f in dataclasses.fields(c)}
+    want = {(s, f.name) for s, c in SECTIONS.items() for f in dataclasses.fields(c)}
+    assert seen == want | {(s, k) for s in WORKFLOW_ONLY for k in _schema(s)}
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 def test_every_config_key_of_a_section_is_an_option(command):
     sub = build_parser()._subparsers._group_actions[0].choices[command]
     dests = {a.dest for a in sub._actions}
-    assert "config" in dests  # --config my.yaml, the file the workflow takes
+    if command != "demo-clip":  # (the demo clip has no input the config names)
+        assert "config" in dests  # --config my.yaml, the file the workflow takes
     for section in COMMANDS[command]:
         for key in _schema(section):
             assert f"{section}.{key}" in dests, f"facedyn {command} has no option for {key}"
@@ -96,3 +96,27 @@ def test_options_default_to_the_config_then_the_dataclass(tmp_path):
     assert got.max_points == TrackingParams().max_points
     args = parser.parse_args(["fit", "a.mp4", "--out", "m.npz", "--lead-ms", "auto"])
     assert _section(args, "audio") == {"lead_ms": None}
+
+
+def test_demo_clip_options_default_to_demo_params(tmp_path, monkeypatch):
+    """``facedyn demo-clip`` (what rule demo_clip runs) takes the demo section's keys as its
+    options, checked by DemoParams; given none, it makes DemoParams' clip."""
+    from facedyn import cli
+    from facedyn.errors import ConfigError
+
+    seen = {}
+    monkeypatch.setattr(
+        "facedyn.data.demo.make_demo", lambda out, **kw: seen.update(kw) or _Clip(out)
+    )
+    assert cli.main(["demo-clip", "--out", str(tmp_path)]) == 0
+    assert seen == {"seed": DemoParams.seed, "seconds": DemoParams.seconds, "progress": True}
+    assert cli.main(["demo-clip", "--out", str(tmp_path), "--seed", "3", "--seconds", "4"]) == 0
+    assert (seen["seed"], seen["seconds"]) == (3, 4.0)
+    args = build_parser().parse_args(["demo-clip", "--out", "d", "--seconds", "0.5"])
+    with pytest.raises(ConfigError, match=r"demo\.seconds=0\.5"):
+        cli._run_demo_clip(args)
+
+
+class _Clip:
+    def __init__(self, out):
+        self.video = self.wav = self.truth = out

@@ -26,7 +26,7 @@ from facedyn import errors
 from facedyn.cli import build_parser, main
 from facedyn.config import load_clips, validate_config
 from facedyn.data.demo import make_demo
-from facedyn.errors import EXIT_DATA
+from facedyn.errors import EXIT_DATA, EXIT_USAGE
 from facedyn.io.media import Audio, read_audio, read_video, write_video
 from facedyn.tracking.params import load_tracks
 
@@ -438,10 +438,13 @@ def test_orders_too_large_for_the_data_name_the_largest_that_fits(demo, tmp_path
 
 
 def test_negative_order_on_the_command_line(demo, tmp_path, capsys):
+    """A bound of the config is FitParams' bound: the command line stops on it before any
+    tracking, as a usage error (exit 2), as a config file's -1 does."""
     out = tmp_path / "model.npz"
     argv = ["fit", demo[0].video, "--out", out, "--no-textures", "--lead-ms", "0", "--n-det", "-1"]
-    cli_fails(argv, errors.FacedynError, "n_det", ">= 0", out=out)
-    exits_data_error(argv, capsys, "n_det")
+    cli_fails(argv, errors.ConfigError, "model.n_det=-1", "[0, 40]", out=out)
+    assert main([str(a) for a in argv]) == EXIT_USAGE
+    assert "model.n_det=-1" in capsys.readouterr().err
 
 
 def test_clip_table_missing_column(tmp_path):

@@ -59,16 +59,23 @@ def _pair(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _section_options(p: argparse.ArgumentParser, section: str, params_cls: type) -> None:
+def _section_options(
+    p: argparse.ArgumentParser, section: str, params_cls: type | None = None
+) -> None:
     """One option per key of the config section, typed by the schema, defaults from the class.
 
     Every option defaults to "not given" (so ``--config`` values stand); its help shows the
-    dataclass default that applies when neither the command line nor a config sets it.
+    dataclass default that applies when neither the command line nor a config sets it (the
+    schema's, which tests/test_params_schema.py holds equal to it, when importing the class
+    would cost the parser its start-up time: ``params_cls`` None).
     """
     from facedyn.config import load_schema, schema_path
 
     props = load_schema(schema_path("config"))["properties"][section]["properties"]
-    defaults = {f.name: f.default for f in dataclasses.fields(params_cls)}
+    if params_cls is None:
+        defaults = {k: sub.get("default") for k, sub in props.items()}
+    else:
+        defaults = {f.name: f.default for f in dataclasses.fields(params_cls)}
     group = p.add_argument_group(f"{section} (the config's '{section}:' section)")
     for key, sub in props.items():
         types = sub.get("type", "string")
@@ -138,15 +145,16 @@ def _add_demo_clip(sub: argparse._SubParsersAction) -> None:
         "talking face whose lower-face motion follows a known model of the paper's class.",
     )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--seconds", type=float, default=10.0, help="duration (default 10 s)")
+    _section_options(p, "demo")  # DemoParams' module imports scipy: defaults from the schema
     p.set_defaults(func=_run_demo_clip)
 
 
 def _run_demo_clip(args: argparse.Namespace) -> None:
-    from facedyn.data.demo import make_demo
+    from facedyn._params import from_mapping
+    from facedyn.data.demo import DemoParams, make_demo
 
-    clip = make_demo(args.out, seed=args.seed, seconds=args.seconds, progress=True)
+    demo = from_mapping(DemoParams, _section(args, "demo"), "demo")
+    clip = make_demo(args.out, seed=demo.seed, seconds=demo.seconds, progress=True)
     print(f"video: {clip.video}\nwav:   {clip.wav}\ntruth: {clip.truth}")
 
 
@@ -316,12 +324,12 @@ def _add_synthesize(sub: argparse._SubParsersAction) -> None:
 
 def _run_synthesize(args: argparse.Namespace) -> None:
     from facedyn.errors import ConfigError
+    from facedyn.pipeline._common import as_synthesis_params
     from facedyn.pipeline.synthesize import synthesize_audio
-    from facedyn.synthesis.synthesizer import SynthesisParams
 
     if args.out is None and args.trajectories is None:
         raise ConfigError("nothing to write: give --out VIDEO.mp4 and/or --trajectories T.npz.")
-    sp = SynthesisParams(**_section(args, "synthesis"))
+    sp = as_synthesis_params(_section(args, "synthesis"))
     traj = synthesize_audio(
         args.model,
         args.audio,

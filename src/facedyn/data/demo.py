@@ -72,12 +72,13 @@ from scipy import ndimage, signal
 from scipy.spatial import Delaunay
 
 from facedyn._atomic import atomic_path
+from facedyn._params import check_params, param
 from facedyn._progress import Progress
 from facedyn.data._speech import synthesize_speech
 from facedyn.errors import DemoError, PointOutsideMeshError
 from facedyn.identify._subspace import simulate
 
-__all__ = ["DemoClip", "DemoTruth", "load_truth", "make_demo", "project_points"]
+__all__ = ["DemoClip", "DemoParams", "DemoTruth", "load_truth", "make_demo", "project_points"]
 
 CANON = (640, 480)  # (W, H) of the canonical frame the face is laid out in
 AUDIO_RATE = 44100
@@ -121,6 +122,28 @@ def _lip_curves(s: np.ndarray) -> dict[str, np.ndarray]:
         "lower_outer": yl + 12.0 * bump**0.6,
         "bump": bump,
     }
+
+
+@dataclass(frozen=True)
+class DemoParams:
+    """The config's ``demo:`` section: the clip that rule demo_clip writes to ``data/demo/``.
+
+    The workflow makes it with ``facedyn demo-clip``, whose options are these fields;
+    :func:`make_demo` takes the same two (any duration of one frame or more) and more.
+
+    Parameters
+    ----------
+    seed : int, default 0
+        Seed of the clip: picture texture, speech and motion.
+    seconds : float, default 10.0
+        Duration of the clip in seconds (at 60 fps).
+    """
+
+    seed: int = param(0, ge=0)
+    seconds: float = param(10.0, ge=1, le=600)
+
+    def __post_init__(self) -> None:
+        check_params(self, "demo")
 
 
 @dataclass(frozen=True)

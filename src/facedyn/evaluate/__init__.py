@@ -1,5 +1,6 @@
 """Paper section 6: cross-validation of synthesized motion.
 
+- :mod:`facedyn.evaluate.params`: the evaluation's parameters (the config's ``evaluate:``);
 - :mod:`facedyn.evaluate.split`: which frames of a clip train and which test;
 - :mod:`facedyn.evaluate.metrics`: metrics against the tracked truth;
 - :mod:`facedyn.evaluate.scores`: scores of sampled motion (energy, variogram, coverage, PIT);

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from facedyn._atomic import atomic_path
 from facedyn._version import __version__
-from facedyn.errors import ConfigError, InvalidSignalError
+from facedyn.errors import InvalidSignalError
 from facedyn.evaluate import scores
 from facedyn.evaluate.baselines import (
     ARXBaseline,
@@ -70,6 +70,7 @@ from facedyn.evaluate.metrics import (
     step_mask,
     velocity_error,
 )
+from facedyn.evaluate.params import EvaluateParams
 
 __all__ = [
     "BASELINES",
@@ -85,61 +86,6 @@ __all__ = [
     "half_split_units",
     "score_methods",
 ]
-
-
-@dataclass(frozen=True)
-class EvaluateParams:
-    """Parameters of the evaluation and its figures (the config's ``evaluate:`` section).
-
-    Parameters
-    ----------
-    point : int or None, default None
-        Point whose error over time is drawn (Fig. 3 right); None: index 100 when there are
-        more than 100 points (as in the paper), else the mouth point that moves most.
-    sippy : bool, default True
-        Add SIPPY's joint N4SID baseline when the bench extra is installed.
-    filmstrip_frames : int, default 6
-        Frames shown in the Fig. 4 filmstrip.
-    samples : int, default 20
-        Motions drawn per test clip by every sampled method (the model's ``full`` and
-        ``gaussian``, and each baseline's ``*_sampled``); the scoring rules need at least 20.
-    block_seconds : float, default 1.0
-        Length of the units of a half split (the paired bootstrap resamples these blocks of
-        the test part; a split into clips resamples the test clips).
-    bootstrap : int, default 2000
-        Paired bootstrap resamples of every comparison with the paper's model.
-    bootstrap_seed : int, default 0
-        Seed of the resampling (fixed: reruns give identical intervals).
-    cv_folds : int, default 5
-        Folds of the baselines' cross-validation (over training clips; over time blocks when
-        the training frames come from fewer clips).
-    variogram_points : int or None, default 24
-        The variogram score uses the pairs of coordinates of this many mouth points (those
-        that move most in training); None: every point (cost grows with its square).
-    landmarks : {"auto", "on", "off"}, default "auto"
-        The landmark detector's inner-lip opening on every test frame as an independent truth
-        of the aperture (``aperture_corr_landmarks``): when installed (``auto``), always
-        (``on``, an error if missing) or never (``off``).
-    """
-
-    point: int | None = None
-    sippy: bool = True
-    filmstrip_frames: int = 6
-    samples: int = 20
-    block_seconds: float = 1.0
-    bootstrap: int = 2000
-    bootstrap_seed: int = 0
-    cv_folds: int = 5
-    variogram_points: int | None = 24
-    landmarks: str = "auto"
-
-    def __post_init__(self) -> None:
-        if self.landmarks not in ("auto", "on", "off"):
-            raise ConfigError(
-                f"evaluate.landmarks {self.landmarks!r} is invalid: use auto, on or off."
-            )
-        if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 1:
-            raise ConfigError(f"evaluate.samples must be a positive integer, got {self.samples!r}.")
 
 
 #: The baselines, in the order of the table (each is followed by its ``*_sampled`` version).

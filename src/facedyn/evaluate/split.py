@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from facedyn._params import check_params, from_mapping, param
 from facedyn.errors import ConfigError
 
 __all__ = [
@@ -34,26 +35,23 @@ class SplitParams:
         ``half``: the first ``train_fraction`` of each clip trains, the rest tests (the paper).
         ``clips``: a training clip trains on all its frames, a test clip tests on all of them.
     train_fraction : float, default 0.5
-        Fraction of the frames that train with ``kind="half"``.
+        Fraction of the frames that train with ``kind="half"``; 1 trains on every frame (what
+        ``facedyn fit`` does without a config), which leaves no test part, so the workflow's
+        schema stops below 1.
     """
 
-    kind: str = "half"
-    train_fraction: float = 0.5
+    kind: str = param("half", choices=("half", "clips"))
+    train_fraction: float = param(0.5, gt=0, le=1)
 
     def __post_init__(self) -> None:
-        if self.kind not in ("half", "clips"):
-            raise ConfigError(f"split kind {self.kind!r} is invalid: use 'half' or 'clips'.")
-        if not 0.0 < float(self.train_fraction) <= 1.0:
-            raise ConfigError(
-                f"split train_fraction={self.train_fraction!r} is invalid: it must be in (0, 1]."
-            )
+        check_params(self, "split")
 
     @classmethod
     def from_config(cls, split: SplitParams | Mapping[str, Any] | None) -> SplitParams:
         """A ``SplitParams`` from the config's section (or itself; None: the defaults)."""
         if isinstance(split, SplitParams):
             return split
-        return cls(**dict(split or {}))
+        return from_mapping(cls, split, "split")
 
 
 def split_frames(

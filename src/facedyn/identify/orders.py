@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from facedyn._params import Bounds, check_params, from_mapping, param
 from facedyn.errors import ConfigError
+from facedyn.speech.features import FEATURES
 
 __all__ = [
     "AUDIO_SETTINGS",
@@ -82,16 +84,17 @@ class SweepParams:
         The validation part of the training data (see ``facedyn.pipeline.sweep._validation_split``).
     """
 
-    n_det: tuple = ()
-    n_stoch: tuple = ()
-    u_dim: tuple = ()
-    samples: int = 3
-    features: tuple = ()
+    n_det: tuple[int | None, ...] = param((), item=Bounds(ge=0, le=40))
+    n_stoch: tuple[int | None, ...] = param((), item=Bounds(ge=0, le=40))
+    u_dim: tuple[int, ...] = param((), item=Bounds(ge=1, le=64))
+    samples: int = param(3, ge=1, le=50)
+    features: tuple[str, ...] = param((), item=Bounds(choices=FEATURES))
     criterion_deterministic: str = "deterministic_rmse_px"
     criterion_stochastic: str = "full_energy_score"
-    validation_fraction: float = 0.2
+    validation_fraction: float = param(0.2, gt=0, lt=1)
 
     def __post_init__(self) -> None:
+        check_params(self, "sweep")
         for name, kind in (
             ("criterion_deterministic", "deterministic"),
             ("criterion_stochastic", "stochastic"),
@@ -108,11 +111,7 @@ class SweepParams:
         """A ``SweepParams`` from the config's section (lists become tuples; None: defaults)."""
         if isinstance(sweep, SweepParams):
             return sweep
-        fields = dict(sweep or {})
-        for key in ("n_det", "n_stoch", "u_dim", "features"):
-            if key in fields:
-                fields[key] = tuple(fields[key])
-        return cls(**fields)
+        return from_mapping(cls, sweep, "sweep")
 
 
 def _plain(v: Any) -> Any:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from facedyn._atomic import atomic_path
+from facedyn._params import from_mapping
 
 PathLike = str | os.PathLike[str]
 
@@ -75,29 +76,40 @@ def _jsonable(obj: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- parameters
+# Each config section as its stage's dataclass (facedyn._params.from_mapping: YAML lists become
+# tuples; a key the dataclass does not have is a ConfigError naming it and the allowed keys).
 def as_tracking_params(params: Mapping[str, Any] | None = None):
-    """:class:`~facedyn.tracking.params.TrackingParams` from the config's ``tracking:`` section.
-
-    YAML lists become the tuples the dataclass holds (``face_fraction``, ``polygon``).
-    """
+    """:class:`~facedyn.tracking.params.TrackingParams` from the config's ``tracking:`` section."""
     from facedyn.tracking.params import TrackingParams
 
-    fields = dict(params or {})
-    for key in ("face_fraction", "polygon"):
-        if fields.get(key) is not None:
-            fields[key] = tuple(tuple(v) if isinstance(v, list | tuple) else v for v in fields[key])
-    return TrackingParams(**fields)
+    return from_mapping(TrackingParams, params, "tracking")
 
 
 def as_audio_params(params: Mapping[str, Any] | None = None):
     """:class:`~facedyn.speech.features.AudioParams` from the config's ``audio:`` section."""
     from facedyn.speech.features import AudioParams
 
-    return AudioParams(**dict(params or {}))
+    return from_mapping(AudioParams, params, "audio")
 
 
 def as_fit_params(params: Mapping[str, Any] | None = None):
     """:class:`~facedyn.synthesis.synthesizer.FitParams` from the config's ``model:`` section."""
     from facedyn.synthesis.synthesizer import FitParams
 
-    return FitParams(**dict(params or {}))
+    return from_mapping(FitParams, params, "model")
+
+
+def as_synthesis_params(params: Mapping[str, Any] | None = None):
+    """:class:`~facedyn.synthesis.synthesizer.SynthesisParams` from the config's
+    ``synthesis:`` section."""
+    from facedyn.synthesis.synthesizer import SynthesisParams
+
+    return from_mapping(SynthesisParams, params, "synthesis")
+
+
+def as_evaluate_params(params: Mapping[str, Any] | None = None):
+    """:class:`~facedyn.evaluate.params.EvaluateParams` from the config's ``evaluate:``
+    section."""
+    from facedyn.evaluate.params import EvaluateParams
+
+    return from_mapping(EvaluateParams, params, "evaluate")

@@ -14,7 +14,7 @@ import numpy as np
 
 from facedyn._atomic import atomic_path
 from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import for_each_clip, write_json
+from facedyn.pipeline._common import as_evaluate_params, for_each_clip, write_json
 from facedyn.pipeline.fit import training_clips
 
 
@@ -47,13 +47,6 @@ def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str
     return tr, (a, b), split_audio(audio, model.fps, a, b)
 
 
-def _as_evaluate_params(params: Mapping[str, Any] | None):
-    from facedyn.evaluate.protocol import EvaluateParams
-
-    fields = {f.name for f in dataclasses.fields(EvaluateParams)}
-    return EvaluateParams(**{k: v for k, v in dict(params or {}).items() if k in fields})
-
-
 def fit_baselines_dataset(
     model_path: PathLike,
     train_tracks: list[PathLike],
@@ -77,7 +70,7 @@ def fit_baselines_dataset(
 
     model = load_face_model(model_path)
     clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
-    fitted, skipped = fit_baselines(model, training_set(clips, model), _as_evaluate_params(params))
+    fitted, skipped = fit_baselines(model, training_set(clips, model), as_evaluate_params(params))
     info = {k: baseline_info(k, b) for k, b in fitted.items()}
     save_model(
         out,
@@ -223,7 +216,7 @@ def _evaluate_loaded(
     from facedyn.pipeline._inputs import test_part
     from facedyn.tracking.params import load_tracks
 
-    ep = _as_evaluate_params(params)
+    ep = as_evaluate_params(params)
     test_tr = load_tracks(test_tracks)
     part, (a, b), source = test_part(
         model,

@@ -135,7 +135,7 @@ properties:
       quality_level:
         type: [number, "null"]
         exclusiveMinimum: 0
-        maximum: 1
+        exclusiveMaximum: 1
         description: Shi-Tomasi quality level; null = the strongest of 0.01, 0.003, 0.001 that gives max_points.
         default: null
       min_distance:
@@ -278,8 +278,8 @@ properties:
         default: 4
       lead_ms:
         type: [number, "null"]
-        minimum: -500
-        maximum: 500
+        minimum: -1000
+        maximum: 1000
         description: Look-ahead of the speech in ms (u(t) from audio at t + lead, in identification and synthesis); null chooses it from 0 to max_lead_ms together with the horizon and n_det by leave-clips-out cross-validation of the deterministic simulation (facedyn.identify.lookahead).
         default: null
       max_lead_ms:

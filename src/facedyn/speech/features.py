@@ -62,6 +62,7 @@ from scipy.signal import firwin, resample_poly
 from scipy.signal.windows import hann
 
 from facedyn._atomic import atomic_path
+from facedyn._params import check_params, param
 from facedyn._validation import check_fitted, fix_signs
 from facedyn._version import __version__
 from facedyn.errors import (
@@ -141,21 +142,18 @@ class AudioParams:
         Cepstra ``c_0 ... c_{n_mfcc - 1}`` kept by ``mfcc``.
     """
 
-    window_ms: float = 40.0
-    n_coeffs: int = 256
+    window_ms: float = param(40.0, ge=5, le=500)
+    n_coeffs: int = param(256, ge=8, le=4096)
     log_power: bool = True
-    u_dim: int = 4
-    lead_ms: float | None = None
-    max_lead_ms: float = 400.0
-    features: str = "periodogram"
-    n_mels: int = 40
-    n_mfcc: int = 13
+    u_dim: int = param(4, ge=1, le=64)
+    lead_ms: float | None = param(None, ge=-1000, le=1000)
+    max_lead_ms: float = param(400.0, ge=0, le=1000)
+    features: str = param("periodogram", choices=FEATURES)
+    n_mels: int = param(40, ge=4, le=128)
+    n_mfcc: int = param(13, ge=1, le=64)
 
     def __post_init__(self) -> None:
-        if self.features not in FEATURES:
-            raise AudioFeatureError(
-                f"audio features {self.features!r} are unknown: use one of {', '.join(FEATURES)}."
-            )
+        check_params(self, "audio", AudioFeatureError)
         if self.features == "mfcc" and not 1 <= self.n_mfcc <= self.n_mels:
             raise AudioFeatureError(
                 f"n_mfcc={self.n_mfcc!r} must be in [1, n_mels={self.n_mels}]: the cepstra are "

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from facedyn._atomic import atomic_path
+from facedyn._params import check_params, param
 from facedyn._progress import Progress, get_logger
 from facedyn._version import __version__
 from facedyn.errors import (
@@ -171,25 +172,28 @@ class FitParams:
         (``sweep_choice``). :func:`fit_face_model` fits with the settings it is given.
     """
 
-    n_det: int | None = None
-    n_stoch: int | None = None
-    horizon: int | None = None
-    horizon_seconds: float = 0.8
-    method: str | None = None
-    shape_components: int | None = None
-    shape_variance: float = 0.99
-    max_shape_components: int | None = 20
-    seed: int = 0
-    jpeg_quality: int = 90
+    n_det: int | None = param(None, ge=0, le=40)
+    n_stoch: int | None = param(None, ge=0, le=40)
+    horizon: int | None = param(None, ge=2, le=60)
+    horizon_seconds: float = param(0.8, gt=0, le=10)
+    method: str | None = param(None, choices=("paper", "refined", "oe", None))
+    shape_components: int | None = param(None, ge=1, le=200)
+    shape_variance: float = param(0.99, gt=0, le=1)
+    max_shape_components: int | None = param(20, ge=1, le=400)
+    seed: int = param(0, ge=0)
+    jpeg_quality: int = param(90, ge=10, le=100)
     textures: bool = True
-    max_textures: int = 1000
-    filled_weight: float = 1.0
-    innovation_max_filled: float = 0.0
-    innovation_start_frames: int | None = None
-    innovation_outlier_threshold: float | None = OUTLIER_THRESHOLD
-    det_initial: str = "rest"
-    order_rule: str = "min"
+    max_textures: int = param(1000, ge=1, le=100000)
+    filled_weight: float = param(1.0, ge=0, le=1)
+    innovation_max_filled: float = param(0.0, ge=0, le=1)
+    innovation_start_frames: int | None = param(None, ge=0)
+    innovation_outlier_threshold: float | None = param(OUTLIER_THRESHOLD, gt=0)
+    det_initial: str = param("rest", choices=("rest", "fitted"))
+    order_rule: str = param("min", choices=("min", "one_se"))
     from_sweep: bool = False
+
+    def __post_init__(self) -> None:
+        check_params(self, "model")
 
 
 @dataclass(frozen=True)
@@ -210,9 +214,12 @@ class SynthesisParams:
         clip's offset and ``x_s = 0`` (the behaviour before; for ablations).
     """
 
-    samples: int = 1
-    seed: int = 0
+    samples: int = param(1, ge=1, le=100)
+    seed: int = param(0, ge=0)
     calibrated: bool = True
+
+    def __post_init__(self) -> None:
+        check_params(self, "synthesis")
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facedyn._atomic import atomic_path
+from facedyn._params import Bounds, check_params, param
 from facedyn.errors import (
     ConfigError,
     TrackingError,
@@ -75,7 +76,7 @@ class TrackingParams:
     refine_win_size : int or None
         LK window side in px of the drift correction against the templates (it starts at the
         chained estimate, so a small window suffices, and a small window follows the
-        non-rigid motion of the lips more closely). None: 5 % of the face box side (7-41 px).
+        non-rigid motion of the lips more closely). None: 4.5 % of the face box side (7-41 px).
     max_level : int, default 3
         Pyramid levels of the frame-to-frame step and of the registration.
     fb_threshold : float or None
@@ -122,71 +123,48 @@ class TrackingParams:
         Segments shorter than this many frames are discarded.
     """
 
-    max_points: int = 200
-    min_points: int = 50
-    quality_level: float | None = None
-    min_distance: float | None = None
-    block_size: int | None = None
-    win_size: int | None = None
-    refine_win_size: int | None = None
-    max_level: int = 3
-    fb_threshold: float | None = None
-    ncc_threshold: float = 0.6
-    mask: str = "auto"
-    landmarks: str = "auto"
-    face_fraction: tuple[float, float, float, float] = (0.55, 1.05, 0.15, 0.85)
-    polygon: tuple[tuple[float, float], ...] | None = None
+    max_points: int = param(200, ge=3, le=2000)
+    min_points: int = param(50, ge=3, le=2000)
+    quality_level: float | None = param(None, gt=0, lt=1)
+    min_distance: float | None = param(None, ge=1, le=100)
+    block_size: int | None = param(None, ge=3, le=31)
+    win_size: int | None = param(None, ge=3, le=101)
+    refine_win_size: int | None = param(None, ge=3, le=101)
+    max_level: int = param(3, ge=0, le=6)
+    fb_threshold: float | None = param(None, gt=0, le=20)
+    ncc_threshold: float = param(0.6, ge=0, le=1)
+    mask: str = param("auto", choices=("auto", "polygon", "image"))
+    landmarks: str = param("auto", choices=("auto", "on", "off"))
+    face_fraction: tuple[float, float, float, float] = param(
+        (0.55, 1.05, 0.15, 0.85), item=Bounds(ge=-1, le=2)
+    )
+    polygon: tuple[tuple[float, float], ...] | None = param(None, min_len=3)
     mask_image: str | None = None
-    stabilize: str = "similarity"
-    refine_every: int = 1
-    refine_levels: int = 0
-    refine_max_shift: float | None = None
-    max_fill_fraction: float = 0.5
-    cut_fraction: float = 0.5
-    min_segment: int = 2
+    stabilize: str = param("similarity", choices=("none", "similarity"))
+    refine_every: int = param(1, ge=1, le=10**9)
+    refine_levels: int = param(0, ge=0, le=6)
+    refine_max_shift: float | None = param(None, gt=0, le=50)
+    max_fill_fraction: float = param(0.5, ge=0, le=1)
+    cut_fraction: float = param(0.5, ge=0, le=1)
+    min_segment: int = param(2, ge=1)
 
     def __post_init__(self) -> None:
+        check_params(self, "tracking")
+
         def bad(key: str, value: Any, want: str) -> ConfigError:
             return ConfigError(
                 f"tracking parameter {key}={value!r} is invalid: {want}; fix it in the "
                 f"'tracking' section of the config."
             )
 
-        if self.mask not in ("auto", "polygon", "image"):
-            raise bad("mask", self.mask, "use 'auto', 'polygon' or 'image'")
-        if self.landmarks not in ("auto", "on", "off"):
-            raise bad("landmarks", self.landmarks, "use 'auto', 'on' or 'off'")
-        if self.stabilize not in ("none", "similarity"):
-            raise bad("stabilize", self.stabilize, "use 'similarity' or 'none'")
-        for key in ("max_points", "min_points", "refine_every", "min_segment"):
-            if int(getattr(self, key)) < 1:
-                raise bad(key, getattr(self, key), "must be a positive integer")
-        for key in ("block_size", "win_size", "refine_win_size"):
-            v = getattr(self, key)
-            if v is not None and int(v) < 3:
-                raise bad(key, v, "must be at least 3 px (or null: from the face size)")
         if self.min_points > self.max_points:
             raise bad(
                 "min_points", self.min_points, f"must not exceed max_points={self.max_points}"
             )
-        for key in ("max_level", "refine_levels"):
-            if int(getattr(self, key)) < 0:
-                raise bad(key, getattr(self, key), "must be >= 0")
-        if self.quality_level is not None and not 0 < self.quality_level < 1:
-            raise bad("quality_level", self.quality_level, "must be in (0, 1) or null")
-        for key in ("fb_threshold", "refine_max_shift", "min_distance"):
-            v = getattr(self, key)
-            if v is not None and not float(v) > 0:
-                raise bad(key, v, "must be > 0 px (or null: from the face size)")
-        for key in ("ncc_threshold", "max_fill_fraction", "cut_fraction"):
-            if not 0 <= float(getattr(self, key)) <= 1:
-                raise bad(key, getattr(self, key), "must be in [0, 1]")
-        if len(self.face_fraction) != 4:
-            raise bad("face_fraction", self.face_fraction, "give [top, bottom, left, right]")
         top, bottom, left, right = self.face_fraction
         if not (top < bottom and left < right):
             raise bad("face_fraction", self.face_fraction, "need top < bottom and left < right")
-        if self.mask == "polygon" and (self.polygon is None or len(self.polygon) < 3):
+        if self.mask == "polygon" and self.polygon is None:
             raise bad("polygon", self.polygon, "mask: polygon needs at least 3 (x, y) vertices")
         if self.mask == "image" and not self.mask_image:
             raise bad("mask_image", self.mask_image, "mask: image needs a mask_image path")
@@ -402,10 +380,10 @@ def _odd(v: float) -> int:
 def resolve_params(params: TrackingParams, size: float) -> dict[str, float]:
     """The automatic parameters for a face whose box side is ``size`` px.
 
-    Returns a dict with ``win_size``, ``block_size``, ``fb_threshold`` and
-    ``refine_max_shift``: the explicit values of ``params`` where given, else the face-size
-    rule (LK window 8.5 % of the face, Shi-Tomasi block 3 %, forward-backward threshold
-    0.4 %, shift tolerance 0.9 %, each within bounds).
+    Returns a dict with ``face_size``, ``win_size``, ``refine_win_size``, ``block_size``,
+    ``fb_threshold`` and ``refine_max_shift``: the explicit values of ``params`` where given,
+    else the face-size rule of each (a fraction of the face box side within bounds in px, the
+    ``_AUTO_*`` constants above; :class:`TrackingParams` gives the numbers).
     """
     return {
         "face_size": float(size),
