@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from facedyn.evaluate.bootstrap import PairedBootstrap
+from facedyn.evaluate.params import EvaluateParams
 
 
 def _units(root: Path) -> pd.DataFrame:
@@ -39,12 +40,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", required=True)
     p.add_argument("--results", type=Path, default=Path("results"))
-    p.add_argument("--resamples", type=int, default=2000)
+    p.add_argument("--resamples", type=int, default=EvaluateParams.bootstrap)
     args = p.parse_args()
     root = args.results / args.dataset
     units = _units(root)
     keys = list(dict.fromkeys(units["unit"]))
-    boot = PairedBootstrap(len(keys), args.resamples, 0)
+    boot = PairedBootstrap(len(keys), args.resamples, EvaluateParams.bootstrap_seed)
 
     def v(method: str, metric: str) -> np.ndarray:
         sub = units[units["method"] == method].set_index("unit").reindex(keys)

@@ -120,3 +120,70 @@ def test_demo_clip_options_default_to_demo_params(tmp_path, monkeypatch):
 class _Clip:
     def __init__(self, out):
         self.video = self.wav = self.truth = out
+
+
+#: Functions whose default argument is a config key's: (module:function, argument, the
+#: dataclass and its field). The samples per clip were 1, 5, 5 and 3 here before.
+SIGNATURE_DEFAULTS = [
+    ("facedyn.pipeline.synthesize:synthesize_audio", "samples", SynthesisParams, "samples"),
+    ("facedyn.pipeline.synthesize:synthesize_audio", "seed", SynthesisParams, "seed"),
+    ("facedyn.pipeline.synthesize:synthesize_test", "samples", SynthesisParams, "samples"),
+    ("facedyn.pipeline.synthesize:synthesize_test", "calibrated", SynthesisParams, "calibrated"),
+    ("facedyn.pipeline.sweep:sweep_point", "samples", SweepParams, "samples"),
+    ("facedyn.pipeline.sweep:sweep_point", "seed", SynthesisParams, "seed"),
+    ("facedyn.pipeline.sweep:sweep_point", "features", AudioParams, "features"),
+    (
+        "facedyn.pipeline.sweep:sweep_point",
+        "validation_fraction",
+        SweepParams,
+        "validation_fraction",
+    ),
+    ("facedyn.pipeline.evaluate:evaluate_clip", "seed", SynthesisParams, "seed"),
+    ("facedyn.pipeline.evaluate:evaluate_clip", "calibrated", SynthesisParams, "calibrated"),
+    ("facedyn.pipeline.render:render_test", "n_filmstrip", EvaluateParams, "filmstrip_frames"),
+    ("facedyn.pipeline._inputs:test_part", "block_seconds", EvaluateParams, "block_seconds"),
+    ("facedyn.pipeline._inputs:test_part", "landmarks", EvaluateParams, "landmarks"),
+    (
+        "facedyn.pipeline.speech:audio_features_clip",
+        "train_fraction",
+        SplitParams,
+        "train_fraction",
+    ),
+    ("facedyn.pipeline.summary:summarize", "n_resamples", EvaluateParams, "bootstrap"),
+    ("facedyn.pipeline.summary:summarize", "seed", EvaluateParams, "bootstrap_seed"),
+    ("facedyn.evaluate.bootstrap:PairedBootstrap", "n_resamples", EvaluateParams, "bootstrap"),
+    ("facedyn.evaluate.bootstrap:compare_methods", "n_resamples", EvaluateParams, "bootstrap"),
+    ("facedyn.evaluate.bootstrap:compare_methods", "seed", EvaluateParams, "bootstrap_seed"),
+    ("facedyn.evaluate.claims:paper_claims", "n_resamples", EvaluateParams, "bootstrap"),
+    ("facedyn.synthesis.synthesizer:Synthesizer", "seed", SynthesisParams, "seed"),
+    (
+        "facedyn.synthesis.synthesizer:Synthesizer.synthesize",
+        "n_samples",
+        SynthesisParams,
+        "samples",
+    ),
+    ("facedyn.speech.features:frame_periodograms", "window_ms", AudioParams, "window_ms"),
+    ("facedyn.speech.features:frame_periodograms", "n_coeffs", AudioParams, "n_coeffs"),
+    ("facedyn.speech.features:StreamingPeriodogram", "log_power", AudioParams, "log_power"),
+    ("facedyn.data.demo:make_demo", "seed", DemoParams, "seed"),
+    ("facedyn.data.demo:make_demo", "seconds", DemoParams, "seconds"),
+]
+
+
+@pytest.mark.parametrize(("where", "arg", "cls", "key"), SIGNATURE_DEFAULTS)
+def test_function_defaults_are_the_dataclass_defaults(where, arg, cls, key):
+    import importlib
+    import inspect
+
+    module, name = where.split(":")
+    obj = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    default = inspect.signature(obj).parameters[arg].default
+    assert default == getattr(cls, key) and type(default) is type(getattr(cls, key))
+
+
+def test_command_line_defaults_are_the_dataclass_defaults():
+    sub = build_parser()._subparsers._group_actions[0].choices
+    train = {a.dest: a.default for a in sub["audio-features"]._actions}["train_fraction"]
+    assert train == SplitParams.train_fraction

@@ -215,7 +215,14 @@ def _add_audio_features(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracks", type=Path, help="tracks.npz: gives fps, frames and mouth motion")
     p.add_argument("--fps", type=float, help="video frame rate (if no --tracks)")
     p.add_argument("--frames", type=int, help="number of video frames (if no --tracks)")
-    p.add_argument("--train-fraction", type=float, default=0.5, help="PCA on the first part")
+    from facedyn.evaluate.split import SplitParams
+
+    p.add_argument(
+        "--train-fraction",
+        type=float,
+        default=SplitParams.train_fraction,
+        help=f"PCA on the first part (default {SplitParams.train_fraction})",
+    )
     p.add_argument("--figure", type=Path, help="also write the spectrogram figure")
     _add_config(p)
     from facedyn.speech.features import AudioParams

@@ -554,8 +554,8 @@ def _progress_fn(progress: bool | Callable[[int, int], None], n_frames: int):
 
 def make_demo(
     out_dir: str | os.PathLike[str],
-    seed: int = 0,
-    seconds: float = 10.0,
+    seed: int = DemoParams.seed,
+    seconds: float = DemoParams.seconds,
     fps: float = 60.0,
     size: tuple[int, int] = (640, 480),
     progress: bool | Callable[[int, int], None] = False,
@@ -566,9 +566,9 @@ def make_demo(
     ----------
     out_dir : str or path-like
         Folder for ``demo.mp4``, ``demo.wav`` and ``truth.npz`` (created if missing).
-    seed : int, default 0
+    seed : int, default ``DemoParams.seed``
         Seed of every random choice; the same seed gives identical arrays and wav bytes.
-    seconds : float, default 10.0
+    seconds : float, default ``DemoParams.seconds``
         Duration; ``T = round(seconds * fps)`` frames.
     fps : float, default 60.0
         Frame rate.

@@ -30,6 +30,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from facedyn.errors import InvalidSignalError
+from facedyn.evaluate.params import EvaluateParams
 
 __all__ = ["READINGS", "REPORTED", "SENSE", "TRUTH", "PairedBootstrap", "compare_methods", "loss"]
 
@@ -129,8 +130,8 @@ class PairedBootstrap:
     Parameters
     ----------
     n_units : int
-    n_resamples : int, default 2000
-    seed : int, default 0
+    n_resamples : int, default ``EvaluateParams.bootstrap``
+    seed : int, default ``EvaluateParams.bootstrap_seed``
     level : float, default 0.95
 
     Notes
@@ -141,7 +142,11 @@ class PairedBootstrap:
     """
 
     def __init__(
-        self, n_units: int, n_resamples: int = 2000, seed: int = 0, level: float = 0.95
+        self,
+        n_units: int,
+        n_resamples: int = EvaluateParams.bootstrap,
+        seed: int = EvaluateParams.bootstrap_seed,
+        level: float = 0.95,
     ) -> None:
         if n_units < 1 or n_resamples < 1 or not 0 < level < 1:
             raise InvalidSignalError(
@@ -195,8 +200,8 @@ def compare_methods(
     units: pd.DataFrame,
     reference: str = "full",
     metrics: Sequence[str] | None = None,
-    n_resamples: int = 2000,
-    seed: int = 0,
+    n_resamples: int = EvaluateParams.bootstrap,
+    seed: int = EvaluateParams.bootstrap_seed,
     level: float = 0.95,
 ) -> pd.DataFrame:
     """Every method against ``reference``, metric by metric, by a paired bootstrap over units.

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from facedyn.evaluate.bootstrap import READINGS, PairedBootstrap, loss
+from facedyn.evaluate.params import EvaluateParams
 
 __all__ = ["CLAIM_COLUMNS", "paper_claims"]
 
@@ -91,8 +92,8 @@ def _point_better(u: _Units, metric: str, a: str, b: str) -> bool:
 def paper_claims(
     units: pd.DataFrame,
     model_summary: Mapping[str, Any],
-    n_resamples: int = 2000,
-    seed: int = 0,
+    n_resamples: int = EvaluateParams.bootstrap,
+    seed: int = EvaluateParams.bootstrap_seed,
     alpha: float = 0.05,
 ) -> pd.DataFrame:
     """The claims and goals on one dataset, each true or false with the numbers behind it.

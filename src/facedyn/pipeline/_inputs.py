@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facedyn.errors import TrackingError
+from facedyn.evaluate.params import EvaluateParams
 
 PathLike = str | os.PathLike[str]
 
@@ -159,8 +160,8 @@ def test_part(
     split: Mapping[str, Any],
     *,
     video: PathLike | None = None,
-    block_seconds: float = 1.0,
-    landmarks: str = "auto",
+    block_seconds: float = EvaluateParams.block_seconds,
+    landmarks: str = EvaluateParams.landmarks,
 ):
     """The :class:`facedyn.evaluate.protocol.TestPart` of one test clip and its frame range."""
     from facedyn.evaluate.protocol import TestPart, half_split_units

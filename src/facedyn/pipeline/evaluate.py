@@ -16,6 +16,7 @@ from facedyn._atomic import atomic_path
 from facedyn.figures._style import PathLike
 from facedyn.pipeline._common import as_evaluate_params, for_each_clip, write_json
 from facedyn.pipeline.fit import training_clips
+from facedyn.synthesis.synthesizer import SynthesisParams
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -111,13 +112,13 @@ def evaluate_clip(
     *,
     split: Mapping[str, Any],
     params: Mapping[str, Any] | None = None,
-    seed: int = 0,
+    seed: int = SynthesisParams.seed,
     out_units: PathLike | None = None,
     video: PathLike | None = None,
     truth: PathLike | None = None,
     baselines: PathLike | None = None,
     out_observed_tsv: PathLike | None = None,
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """Cross-validate a model on one test clip against the baselines; write the metrics.
 
@@ -203,12 +204,12 @@ def _evaluate_loaded(
     *,
     split: Mapping[str, Any],
     params: Mapping[str, Any] | None = None,
-    seed: int = 0,
+    seed: int = SynthesisParams.seed,
     out_units: PathLike | None = None,
     video: PathLike | None = None,
     truth: PathLike | None = None,
     out_observed_tsv: PathLike | None = None,
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """:func:`evaluate_clip` once the model, its training set and the baselines are read."""
     from facedyn.evaluate.protocol import evaluate_split

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from facedyn.evaluate.params import EvaluateParams
 from facedyn.figures._style import PathLike
 from facedyn.pipeline.evaluate import _present_model_points, _test_part
 
@@ -21,7 +22,7 @@ def render_test(
     out_filmstrip: PathLike,
     *,
     split: Mapping[str, Any],
-    n_filmstrip: int = 6,
+    n_filmstrip: int = EvaluateParams.filmstrip_frames,
 ) -> None:
     """Side-by-side video (actual | synthesized, with sound) and the Fig. 4 filmstrip."""
     from facedyn.figures.synthesis import plot_filmstrip

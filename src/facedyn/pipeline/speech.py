@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from facedyn.evaluate.split import SplitParams
 from facedyn.figures._style import PathLike
 from facedyn.pipeline._common import as_audio_params
 
@@ -17,7 +18,7 @@ def audio_features_clip(
     tracks: PathLike | None = None,
     fps: float | None = None,
     n_frames: int | None = None,
-    train_fraction: float = 0.5,
+    train_fraction: float = SplitParams.train_fraction,
     figure: PathLike | None = None,
 ):
     """Per-frame speech features of one clip on their own: periodograms and a PCA u(t).

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from facedyn._atomic import atomic_path
+from facedyn.evaluate.params import EvaluateParams
 from facedyn.figures._style import PathLike
 from facedyn.figures.tables import _comparison_html, _comparison_rows, _html_document
 
@@ -43,8 +44,8 @@ def summarize(
     model_json: PathLike | None = None,
     claims: PathLike | None = None,
     html: PathLike | None = None,
-    n_resamples: int = 2000,
-    seed: int = 0,
+    n_resamples: int = EvaluateParams.bootstrap,
+    seed: int = EvaluateParams.bootstrap_seed,
     reference: str = "full",
 ) -> None:
     """Every method against the paper's model over the test units, with bootstrap intervals.

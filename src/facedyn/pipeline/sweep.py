@@ -12,8 +12,11 @@ import numpy as np
 
 from facedyn._atomic import atomic_path
 from facedyn.figures._style import PathLike
+from facedyn.identify.orders import SweepParams
 from facedyn.pipeline._common import as_audio_params, as_fit_params, log, write_json
 from facedyn.pipeline.fit import training_clips
+from facedyn.speech.features import AudioParams
+from facedyn.synthesis.synthesizer import SynthesisParams
 
 
 # ----------------------------------------------------------------------------------- sweep
@@ -77,13 +80,13 @@ def sweep_point(
     n_det: int | None,
     n_stoch: int | None,
     u_dim: int,
-    features: str = "periodogram",
+    features: str = AudioParams.features,
     audio_params: Mapping[str, Any] | None = None,
     fit_params: Mapping[str, Any] | None = None,
     split: Mapping[str, Any],
-    samples: int = 5,
-    seed: int = 0,
-    validation_fraction: float = 0.2,
+    samples: int = SweepParams.samples,
+    seed: int = SynthesisParams.seed,
+    validation_fraction: float = SweepParams.validation_fraction,
 ) -> dict[str, Any]:
     """Fit one grid point on the training data less a validation part; score both parts.
 
@@ -168,7 +171,7 @@ def sweep_summary(
     import pandas as pd
 
     from facedyn.figures.sweep import plot_sweep_heatmap
-    from facedyn.identify.orders import CRITERIA, SweepParams, choose
+    from facedyn.identify.orders import CRITERIA, choose
 
     sp = SweepParams.from_config(params)
     rows = [json.loads(Path(p).read_text()) for p in points]

@@ -7,6 +7,7 @@ from typing import Any
 
 from facedyn.figures._style import PathLike
 from facedyn.pipeline.evaluate import _test_part
+from facedyn.synthesis.synthesizer import SynthesisParams
 
 
 def synthesize_audio(
@@ -14,12 +15,12 @@ def synthesize_audio(
     sound: PathLike,
     out: PathLike | None = None,
     *,
-    samples: int = 1,
-    seed: int = 0,
+    samples: int = SynthesisParams.samples,
+    seed: int = SynthesisParams.seed,
     mode: str = "full",
     trajectories: PathLike | None = None,
     n_frames: int | None = None,
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """Synthesize motion for ``sound`` with a saved model; write the video and/or trajectories.
 
@@ -50,10 +51,10 @@ def synthesize_test(
     out: PathLike,
     *,
     split: Mapping[str, Any],
-    samples: int = 5,
-    seed: int = 0,
+    samples: int = SynthesisParams.samples,
+    seed: int = SynthesisParams.seed,
     mode: str = "full",
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """Synthesize the test part of a clip from its speech; write the trajectories (.npz)."""
     from facedyn.synthesis.synthesizer import Synthesizer, load_face_model

@@ -128,8 +128,8 @@ class AudioParams:
         energy correlation, which finds the immediate audio-visual lag of 0-40 ms, not the
         look-ahead that predicts best).
     max_lead_ms : float, default 400.0
-        Largest look-ahead the cross-validation tries (and the +- range of
-        :func:`estimate_lead`).
+        Largest look-ahead the cross-validation tries (and the +- range in which
+        :func:`extract_features` estimates a lead with :func:`estimate_lead`).
     features : {"periodogram", "logmel", "mfcc"}, default "periodogram"
         What the PCA reduces to ``u(t)``: the paper's ``n_coeffs`` periodogram bands, a log-mel
         filterbank of ``n_mels`` bands, or ``n_mfcc`` cepstra of that filterbank with their
@@ -324,9 +324,9 @@ def frame_periodograms(
     rate: float,
     fps: float,
     n_frames: int,
-    window_ms: float = 40.0,
-    n_coeffs: int = 256,
-    log_power: bool = True,
+    window_ms: float = AudioParams.window_ms,
+    n_coeffs: int = AudioParams.n_coeffs,
+    log_power: bool = AudioParams.log_power,
     lead_ms: float = 0.0,
 ) -> NDArray[np.float64]:
     """Periodogram coefficients of the speech around every video frame.
@@ -341,11 +341,11 @@ def frame_periodograms(
         Video frame rate; frame ``t`` is at time ``t / fps`` seconds.
     n_frames : int
         Number of video frames ``T``.
-    window_ms : float, default 40.0
+    window_ms : float, default ``AudioParams.window_ms``
         Hann window length, centred on ``t / fps + lead_ms / 1000``; zero-padded at the ends.
-    n_coeffs : int, default 256
+    n_coeffs : int, default ``AudioParams.n_coeffs``
         Number of linear bands over 0 - 8 kHz (band width ``8000 / n_coeffs`` Hz).
-    log_power : bool, default True
+    log_power : bool, default ``AudioParams.log_power``
         Return ``log(P + EPS)`` instead of ``P``.
     lead_ms : float, default 0.0
         Audio-visual lead: the window of frame ``t`` is taken ``lead_ms`` later.
@@ -541,7 +541,7 @@ def estimate_lead(
     max_lead_ms: float = 200.0,
     *,
     start_frame: int = 0,
-    window_ms: float = 40.0,
+    window_ms: float = AudioParams.window_ms,
 ) -> float:
     """Audio-visual lead in ms: positive when the mouth moves before the sound.
 
@@ -557,10 +557,12 @@ def estimate_lead(
         Mouth-motion energy of frames ``start_frame ... start_frame + T - 1`` (e.g. the speed of
         the mouth points, or frame differences in the mouth region); any positive scale.
     max_lead_ms : float, default 200.0
-        Search the lead in ``[-max_lead_ms, +max_lead_ms]``.
+        Search the lead in ``[-max_lead_ms, +max_lead_ms]`` (:func:`extract_features` passes
+        ``AudioParams.max_lead_ms``; this stand-alone default is narrower, and a shorter
+        ``mouth_motion`` suffices for it).
     start_frame : int, default 0
         Video frame of ``mouth_motion[0]`` (to estimate on a training slice of a clip).
-    window_ms : float, default 40.0
+    window_ms : float, default ``AudioParams.window_ms``
         Window of the per-frame audio RMS.
 
     Returns
@@ -1107,9 +1109,9 @@ class StreamingPeriodogram:
         self,
         rate: float,
         fps: float,
-        window_ms: float = 40.0,
-        n_coeffs: int = 256,
-        log_power: bool = True,
+        window_ms: float = AudioParams.window_ms,
+        n_coeffs: int = AudioParams.n_coeffs,
+        log_power: bool = AudioParams.log_power,
         lead_ms: float = 0.0,
         *,
         params: AudioParams | None = None,

@@ -1098,12 +1098,12 @@ class Synthesizer:
         ``full``: innovations ``e = D v``, ``v_i`` IID from the densities ``q_i`` (the paper);
         ``deterministic``: ``e = 0``, the conditional mean ``E[y | u]``;
         ``gaussian``: Gaussian ``e`` with the innovation covariance (a baseline).
-    seed : int, default 0
+    seed : int, default ``SynthesisParams.seed``
         Seed of the innovations; sample ``i`` uses the ``i``-th child of
         ``SeedSequence(seed)``, so a batch of N samples and N separate runs agree.
     sample : int, default 0
         Which sample stream :meth:`step` follows.
-    calibrated : bool, default True
+    calibrated : bool, default ``SynthesisParams.calibrated``
         In the sampled modes, start every sample from a clip offset drawn from the spread of
         the training clips' offsets and from a stochastic state drawn from its stationary
         distribution (:func:`start_distribution`), so that the samples' spread includes the
@@ -1133,9 +1133,9 @@ class Synthesizer:
         self,
         model: FaceModel,
         mode: str = "full",
-        seed: int = 0,
+        seed: int = SynthesisParams.seed,
         sample: int = 0,
-        calibrated: bool = True,
+        calibrated: bool = SynthesisParams.calibrated,
     ) -> None:
         if mode not in MODES:
             raise FacedynError(f"mode must be one of {', '.join(MODES)}, got {mode!r}.")
@@ -1208,7 +1208,7 @@ class Synthesizer:
     def synthesize(
         self,
         audio: Audio,
-        n_samples: int = 1,
+        n_samples: int = SynthesisParams.samples,
         n_frames: int | None = None,
         progress: bool = False,
     ) -> Trajectories:
@@ -1218,7 +1218,7 @@ class Synthesizer:
         ----------
         audio : Audio
             Any speech (any rate; stereo is down-mixed).
-        n_samples : int, default 1
+        n_samples : int, default ``SynthesisParams.samples``
         n_frames : int, optional
             Frames to synthesize (default: all the audio covers, ``floor(duration * fps)``).
         progress : bool, default False
@@ -1239,7 +1239,7 @@ class Synthesizer:
         return self.synthesize_input(self.speech_input(audio, n_frames), n_samples, progress)
 
     def synthesize_input(
-        self, u: ArrayLike, n_samples: int = 1, progress: bool = False
+        self, u: ArrayLike, n_samples: int = SynthesisParams.samples, progress: bool = False
     ) -> Trajectories:
         """Like :meth:`synthesize`, driven by given speech input ``u`` of shape (T, k).
 
