@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.pipeline._common import PathLike, for_each_clip, write_json
+from facedyn.pipeline._common import PathLike, as_evaluate_params, for_each_clip, write_json
 from facedyn.pipeline.fit import training_clips
+from facedyn.synthesis.synthesizer import SynthesisParams
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -46,13 +47,6 @@ def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str
     return tr, (a, b), split_audio(audio, model.fps, a, b)
 
 
-def _as_evaluate_params(params: Mapping[str, Any] | None):
-    from facedyn.evaluate.protocol import EvaluateParams
-
-    fields = {f.name for f in dataclasses.fields(EvaluateParams)}
-    return EvaluateParams(**{k: v for k, v in dict(params or {}).items() if k in fields})
-
-
 def fit_baselines_dataset(
     model_path: PathLike,
     train_tracks: list[PathLike],
@@ -76,7 +70,7 @@ def fit_baselines_dataset(
 
     model = load_face_model(model_path)
     clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
-    fitted, skipped = fit_baselines(model, training_set(clips, model), _as_evaluate_params(params))
+    fitted, skipped = fit_baselines(model, training_set(clips, model), as_evaluate_params(params))
     info = {k: baseline_info(k, b) for k, b in fitted.items()}
     save_model(
         out,
@@ -117,13 +111,13 @@ def evaluate_clip(
     *,
     split: Mapping[str, Any],
     params: Mapping[str, Any] | None = None,
-    seed: int = 0,
+    seed: int = SynthesisParams.seed,
     out_units: PathLike | None = None,
     video: PathLike | None = None,
     truth: PathLike | None = None,
     baselines: PathLike | None = None,
     out_observed_tsv: PathLike | None = None,
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """Cross-validate a model on one test clip against the baselines; write the metrics.
 
@@ -209,12 +203,12 @@ def _evaluate_loaded(
     *,
     split: Mapping[str, Any],
     params: Mapping[str, Any] | None = None,
-    seed: int = 0,
+    seed: int = SynthesisParams.seed,
     out_units: PathLike | None = None,
     video: PathLike | None = None,
     truth: PathLike | None = None,
     out_observed_tsv: PathLike | None = None,
-    calibrated: bool = True,
+    calibrated: bool = SynthesisParams.calibrated,
 ):
     """:func:`evaluate_clip` once the model, its training set and the baselines are read."""
     from facedyn.evaluate.protocol import evaluate_split
@@ -222,7 +216,7 @@ def _evaluate_loaded(
     from facedyn.pipeline._inputs import test_part
     from facedyn.tracking.params import load_tracks
 
-    ep = _as_evaluate_params(params)
+    ep = as_evaluate_params(params)
     test_tr = load_tracks(test_tracks)
     part, (a, b), source = test_part(
         model,

@@ -62,6 +62,7 @@ from scipy.signal import firwin, resample_poly
 from scipy.signal.windows import hann
 
 from facedyn._atomic import atomic_path
+from facedyn._params import check_params, param
 from facedyn._validation import check_fitted, fix_signs
 from facedyn._version import __version__
 from facedyn.errors import (
@@ -127,8 +128,8 @@ class AudioParams:
         energy correlation, which finds the immediate audio-visual lag of 0-40 ms, not the
         look-ahead that predicts best).
     max_lead_ms : float, default 400.0
-        Largest look-ahead the cross-validation tries (and the +- range of
-        :func:`estimate_lead`).
+        Largest look-ahead the cross-validation tries (and the +- range in which
+        :func:`extract_features` estimates a lead with :func:`estimate_lead`).
     features : {"periodogram", "logmel", "mfcc"}, default "periodogram"
         What the PCA reduces to ``u(t)``: the paper's ``n_coeffs`` periodogram bands, a log-mel
         filterbank of ``n_mels`` bands, or ``n_mfcc`` cepstra of that filterbank with their
@@ -141,21 +142,18 @@ class AudioParams:
         Cepstra ``c_0 ... c_{n_mfcc - 1}`` kept by ``mfcc``.
     """
 
-    window_ms: float = 40.0
-    n_coeffs: int = 256
+    window_ms: float = param(40.0, ge=5, le=500)
+    n_coeffs: int = param(256, ge=8, le=4096)
     log_power: bool = True
-    u_dim: int = 4
-    lead_ms: float | None = None
-    max_lead_ms: float = 400.0
-    features: str = "periodogram"
-    n_mels: int = 40
-    n_mfcc: int = 13
+    u_dim: int = param(4, ge=1, le=64)
+    lead_ms: float | None = param(None, ge=-1000, le=1000)
+    max_lead_ms: float = param(400.0, ge=0, le=1000)
+    features: str = param("periodogram", choices=FEATURES)
+    n_mels: int = param(40, ge=4, le=128)
+    n_mfcc: int = param(13, ge=1, le=64)
 
     def __post_init__(self) -> None:
-        if self.features not in FEATURES:
-            raise AudioFeatureError(
-                f"audio features {self.features!r} are unknown: use one of {', '.join(FEATURES)}."
-            )
+        check_params(self, "audio", AudioFeatureError)
         if self.features == "mfcc" and not 1 <= self.n_mfcc <= self.n_mels:
             raise AudioFeatureError(
                 f"n_mfcc={self.n_mfcc!r} must be in [1, n_mels={self.n_mels}]: the cepstra are "
@@ -326,9 +324,9 @@ def frame_periodograms(
     rate: float,
     fps: float,
     n_frames: int,
-    window_ms: float = 40.0,
-    n_coeffs: int = 256,
-    log_power: bool = True,
+    window_ms: float = AudioParams.window_ms,
+    n_coeffs: int = AudioParams.n_coeffs,
+    log_power: bool = AudioParams.log_power,
     lead_ms: float = 0.0,
 ) -> NDArray[np.float64]:
     """Periodogram coefficients of the speech around every video frame.
@@ -343,11 +341,11 @@ def frame_periodograms(
         Video frame rate; frame ``t`` is at time ``t / fps`` seconds.
     n_frames : int
         Number of video frames ``T``.
-    window_ms : float, default 40.0
+    window_ms : float, default ``AudioParams.window_ms``
         Hann window length, centred on ``t / fps + lead_ms / 1000``; zero-padded at the ends.
-    n_coeffs : int, default 256
+    n_coeffs : int, default ``AudioParams.n_coeffs``
         Number of linear bands over 0 - 8 kHz (band width ``8000 / n_coeffs`` Hz).
-    log_power : bool, default True
+    log_power : bool, default ``AudioParams.log_power``
         Return ``log(P + EPS)`` instead of ``P``.
     lead_ms : float, default 0.0
         Audio-visual lead: the window of frame ``t`` is taken ``lead_ms`` later.
@@ -543,7 +541,7 @@ def estimate_lead(
     max_lead_ms: float = 200.0,
     *,
     start_frame: int = 0,
-    window_ms: float = 40.0,
+    window_ms: float = AudioParams.window_ms,
 ) -> float:
     """Audio-visual lead in ms: positive when the mouth moves before the sound.
 
@@ -559,10 +557,12 @@ def estimate_lead(
         Mouth-motion energy of frames ``start_frame ... start_frame + T - 1`` (e.g. the speed of
         the mouth points, or frame differences in the mouth region); any positive scale.
     max_lead_ms : float, default 200.0
-        Search the lead in ``[-max_lead_ms, +max_lead_ms]``.
+        Search the lead in ``[-max_lead_ms, +max_lead_ms]`` (:func:`extract_features` passes
+        ``AudioParams.max_lead_ms``; this stand-alone default is narrower, and a shorter
+        ``mouth_motion`` suffices for it).
     start_frame : int, default 0
         Video frame of ``mouth_motion[0]`` (to estimate on a training slice of a clip).
-    window_ms : float, default 40.0
+    window_ms : float, default ``AudioParams.window_ms``
         Window of the per-frame audio RMS.
 
     Returns
@@ -1109,9 +1109,9 @@ class StreamingPeriodogram:
         self,
         rate: float,
         fps: float,
-        window_ms: float = 40.0,
-        n_coeffs: int = 256,
-        log_power: bool = True,
+        window_ms: float = AudioParams.window_ms,
+        n_coeffs: int = AudioParams.n_coeffs,
+        log_power: bool = AudioParams.log_power,
         lead_ms: float = 0.0,
         *,
         params: AudioParams | None = None,
