@@ -212,9 +212,9 @@ def test_histogram_panels_are_densities_with_matching_gaussian(ica, capture):
 def test_histogram_errors(ica):
     with pytest.raises(NotFittedError, match="fit the DynamicICA"):
         plot_innovation_histograms(DynamicICA(), "x.png")
-    with pytest.raises(InvalidSignalError, match=r"component=5 is out of range; it must be < 5"):
+    with pytest.raises(InvalidSignalError, match=r"component=5 must be an integer in \[0, 4\]"):
         plot_innovation_histograms(ica, "x.png", component=5)
-    with pytest.raises(InvalidSignalError, match="non-negative integer"):
+    with pytest.raises(InvalidSignalError, match=r"component=1.5 must be an integer in \[0, 4\]"):
         plot_innovation_histograms(ica, "x.png", component=1.5)
 
 
@@ -258,7 +258,7 @@ def test_error_field_accepts_grey_image(tmp_path, image, points):
         ({"synth_points": np.full((5, 2), np.nan)}, "synth_points .* contains NaN/Inf"),
         ({"image": np.zeros((10, 10, 2), np.uint8)}, r"image must be a uint8 image"),
         ({"scale": 0.0}, "scale=0.0 must be a positive"),
-        ({"frame_index": -1}, "frame_index=-1 must be a non-negative integer"),
+        ({"frame_index": -1}, "frame_index=-1 must be an integer >= 0"),
     ],
 )
 def test_error_field_errors(kwargs, message):
@@ -289,7 +289,9 @@ def test_point_error_trace_time_axis_and_baselines(capture):
 
 
 def test_point_error_trace_errors():
-    with pytest.raises(InvalidSignalError, match=r"errors must be a 1-D array.*average"):
+    with pytest.raises(
+        InvalidSignalError, match=r"errors must have shape \(n_samples,\).*average the channels"
+    ):
         plot_point_error_trace(np.ones((5, 2)), 25, "x.png", 0)
     with pytest.raises(InvalidSignalError, match=r"others\['b'\] has 4 samples"):
         plot_point_error_trace(np.ones(5), 25, "x.png", 0, others={"b": np.ones(4)})
@@ -340,13 +342,19 @@ def test_filmstrip_positional_frames_equal_indexed(tmp_path, film):
     ("change", "message"),
     [
         ({"synth_points": np.zeros((T, 30))}, r"synth_points must have shape \(n_frames"),
-        ({"frame_indices": [3, T]}, rf"frame_indices\[1\]={T} is out of range"),
+        (
+            {"frame_indices": [3, T]},
+            rf"frame_indices\[1\]={T} must be an integer in \[0, {T - 1}\]",
+        ),
         ({"frame_indices": []}, "frame_indices is empty"),
         ({"triangles": np.array([[0, 1, 30]])}, "triangles index points 0..30 but synth_points"),
         ({"triangles": np.zeros((4, 2), int)}, r"triangles must be an integer array of shape"),
         ({"rendered_frames": [np.zeros((H, W, 3), np.uint8)] * 2}, "rendered_frames has 2"),
         ({"actual_points": np.zeros((T, 29, 2))}, "actual_points has shape"),
-        ({"waveform": np.zeros((100, 2))}, "waveform must be a 1-D array"),
+        (
+            {"waveform": np.zeros((100, 2))},
+            r"waveform must have shape \(n_samples,\).*average the channels",
+        ),
         ({"rate": -1}, "rate=-1 must be a positive"),
     ],
 )

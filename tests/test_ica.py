@@ -310,7 +310,9 @@ def test_bad_input_errors(rng, mixed, fitted):
         fitted.transform(X[:, :2])
     with pytest.raises(InvalidSignalError, match="Generator"):
         fitted.sample(5, 42)
-    with pytest.raises(InvalidSignalError, match="non-negative integer"):
+    with pytest.raises(
+        InvalidSignalError, match="n=-1 must be an integer >= 0; the number of samples"
+    ):
         fitted.sample(-1, np.random.default_rng(0))
 
 

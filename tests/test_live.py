@@ -367,7 +367,7 @@ def test_stream_that_is_not_a_whole_number_of_sample_frames(model_file, tmp_path
         (["--rate", 16000, "--channels", 0], ["--channels 0", "channel count"]),
         ([], ["give --rate"]),
         (["--rate", 16000, "--no-pace"], ["--no-pace applies to --audio"]),
-        (["--rate", 16000, "--queue", 0], ["queue must be an integer >= 1"]),
+        (["--rate", 16000, "--queue", 0], ["queue=0 must be an integer >= 1"]),
     ],
 )
 def test_invalid_rate_and_channels(model_file, tmp_path, capsys, args, words):
@@ -460,7 +460,7 @@ def test_outputs_that_need_textures_or_a_target(model_file, tmp_path):
         run_live(model, FileSource(wav, paced=False))
     with pytest.raises(errors.ConfigError, match="display must be"):
         LiveParams(display="skip")
-    with pytest.raises(errors.ConfigError, match="queue must be"):
+    with pytest.raises(errors.ConfigError, match="queue=0 must be an integer >= 1"):
         LiveParams(queue=0)
     assert_nothing_written(tmp_path, tmp_path / "o.mp4")
 

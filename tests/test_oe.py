@@ -156,10 +156,16 @@ def test_rest_reproduces_the_true_initial_state_convention(rng):
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
-        (lambda us, ys: (us, [ys[0].copy() * np.nan, *ys[1:]]), "NaN or Inf"),
+        (
+            lambda us, ys: (us, [ys[0].copy() * np.nan, *ys[1:]]),
+            r"ys sequence 0 of shape \(20, 3\) contains NaN/Inf \(first at sample 0,",
+        ),
         (lambda us, ys: (us, [ys[0][:-1], *ys[1:]]), "samples but y has"),
         (lambda us, ys: (us, ys[:-1]), "input sequences but"),
-        (lambda us, ys: ([u[:, :1] for u in us], ys), r"expected \(T_k, 2\)"),
+        (
+            lambda us, ys: ([u[:, :1] for u in us], ys),
+            r"us sequence 0 must have shape \(T_k, 2\).*got shape \(20, 1\)",
+        ),
         (lambda us, ys: (us[0], ys), "non-empty list"),
     ],
 )
@@ -180,7 +186,7 @@ def test_bad_options_raise(rng):
         ({"weights": np.ones(P + 1)}, "weights must be"),
         ({"weights": -np.ones(P)}, "weights must be"),
         ({"radius": 0.0}, "radius must be"),
-        ({"max_iter": -1}, "max_iter must be"),
+        ({"max_iter": -1}, "max_iter=-1 must be an integer >= 0"),
     ):
         with pytest.raises(InvalidSignalError, match=match):
             oe_refine(A, B, C, D, us, ys, **kw)

@@ -512,11 +512,17 @@ def test_nan_and_inf_raise(small) -> None:
     u, y = small
     y = y.copy()
     y[17, 1] = np.nan
-    with pytest.raises(InvalidSignalError, match=r"y sequence 0 contains NaN or Inf.*sample 17"):
+    with pytest.raises(
+        InvalidSignalError,
+        match=r"y sequence 0 of shape \(400, 3\) contains NaN/Inf \(first at sample 17, channel 1",
+    ):
         DecoupledSubspaceID().fit(u, y)
     u = u.copy()
     u[3, 0] = np.inf
-    with pytest.raises(InvalidSignalError, match="u sequence 0 contains NaN or Inf"):
+    with pytest.raises(
+        InvalidSignalError,
+        match=r"u sequence 0 of shape \(400, 2\) contains NaN/Inf \(first at sample 3,",
+    ):
         DecoupledSubspaceID().fit(u, small[1])
 
 
@@ -536,7 +542,10 @@ def test_mismatched_lengths_and_shapes_raise(small) -> None:
         DecoupledSubspaceID().fit([u], [y, y])
     with pytest.raises(InvalidSignalError, match="different numbers of channels"):
         DecoupledSubspaceID().fit([u, u[:, :1]], [y, y])
-    with pytest.raises(InvalidSignalError, match="expected a non-empty array"):
+    with pytest.raises(
+        InvalidSignalError,
+        match=r"u sequence 0 must have shape \(T, channels\).*got shape \(5, 2, 2\); give a non",
+    ):
         DecoupledSubspaceID().fit(np.zeros((5, 2, 2)), y)
 
 
@@ -557,14 +566,14 @@ def test_too_short_raises_with_minimum_and_orders(small) -> None:
 def test_bad_parameters_raise(small) -> None:
     u, y = small
     bad = [
-        (dict(horizon=0), "horizon must be an integer >= 1"),
+        (dict(horizon=0), "horizon=0 must be an integer >= 1"),
         (dict(instruments="xyz"), "instruments must be"),
-        (dict(refine_steps=-1), "refine_steps must be an integer >= 0"),
+        (dict(refine_steps=-1), "refine_steps=-1 must be an integer >= 0"),
         (dict(order_criterion="floor"), "order_criterion must be one of"),
         (dict(method="pem"), "method must be 'paper' or 'refined'"),
         (dict(stabilize="yes"), "stabilize must be True, False or 'auto'"),
-        (dict(cv_folds=1), "cv_folds must be an integer >= 2"),
-        (dict(max_horizon=1), "max_horizon must be an integer >= 2"),
+        (dict(cv_folds=1), "cv_folds=1 must be an integer >= 2"),
+        (dict(max_horizon=1), "max_horizon=1 must be an integer >= 2"),
         (dict(output_weights="pixels"), "output_weights must be"),
     ]
     for kw, msg in bad:

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from facedyn._validation import as_finite
+from facedyn._validation import as_array
 from facedyn.errors import InvalidSignalError
 from facedyn.identify._subspace import simulate
 from facedyn.io.modelfile import register_component
@@ -62,7 +62,7 @@ Array = NDArray[np.float64]
 
 
 def _u(u: ArrayLike, what: str = "u") -> Array:
-    return as_finite(u, what, 2, "(T, k)", hint="; give the speech input with time on axis 0")
+    return as_array(u, what, ("T", "k"), fix="give the speech input with time on axis 0")
 
 
 def _sequences(
@@ -76,7 +76,7 @@ def _sequences(
             f"give one output sequence per input sequence (got {len(us)} and {len(ys)})."
         )
     uu = [_u(u, f"u[{k}]") for k, u in enumerate(us)]
-    yy = [as_finite(y, f"y[{k}]", 2, "(T, p)") for k, y in enumerate(ys)]
+    yy = [as_array(y, f"y[{k}]", ("T", "p")) for k, y in enumerate(ys)]
     for k, (u, y) in enumerate(zip(uu, yy, strict=True)):
         if u.shape[0] != y.shape[0]:
             raise InvalidSignalError(

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from facedyn._validation import as_array, check_finite, int_in_range, positive
 from facedyn.errors import InvalidSignalError
 
 __all__ = [
@@ -49,18 +50,17 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- validation
-def _points(x: ArrayLike, what: str) -> NDArray[np.float64]:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
-        raise InvalidSignalError(
-            f"{what} must have shape (n_frames, n_points, 2) in pixels, got shape {a.shape}; "
-            "pass point trajectories with time on axis 0."
-        )
-    if not np.all(np.isfinite(a)):
-        raise InvalidSignalError(
-            f"{what} contains NaN/Inf; interpolate or drop lost points before evaluating."
-        )
-    return a
+def _points(x: ArrayLike, what: str, finite: bool = True) -> NDArray[np.float64]:
+    return as_array(
+        x,
+        what,
+        ("n_frames", "n_points", 2),
+        finite=finite,
+        layout="in pixels",
+        fix="pass point trajectories with time on axis 0",
+        at=("frame", "point"),
+        nan_fix="interpolate or drop lost points before evaluating",
+    )
 
 
 def _mask(mask: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:
@@ -80,12 +80,7 @@ def _masked_truth(
     truth: ArrayLike, mask: ArrayLike | None
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Truth with its unscored samples set to 0 (they may be NaN) and the mask."""
-    a = np.asarray(truth, dtype=np.float64)
-    if a.ndim != 3 or a.shape[2] != 2 or a.shape[0] < 1 or a.shape[1] < 1:
-        raise InvalidSignalError(
-            f"truth must have shape (n_frames, n_points, 2) in pixels, got shape {a.shape}; "
-            "pass point trajectories with time on axis 0."
-        )
+    a = _points(truth, "truth", finite=False)
     if mask is None:
         return _points(a, "truth"), np.ones(a.shape[:2], bool)
     m = _mask(mask, a.shape[:2])
@@ -262,9 +257,8 @@ def normalized_rmse(truth: ArrayLike, synth: ArrayLike, width: float) -> float:
     Makes errors comparable across speakers and image sizes (as in landmark-based talking-face
     evaluation, where distances are normalised by a face or mouth size).
     """
-    if not (np.isfinite(width) and width > 0):
-        raise InvalidSignalError(f"width must be a positive number of pixels, got {width!r}.")
-    return rmse_px(truth, synth) / float(width)
+    width = positive(width, "width", hint="the mouth width in pixels")
+    return rmse_px(truth, synth) / width
 
 
 def mouth_points(
@@ -298,9 +292,7 @@ def mouth_points(
     lie in the lower half, all points are candidates.
     """
     ref = _points(np.asarray(reference_points, dtype=np.float64)[None], "reference_points")[0]
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise InvalidSignalError(f"n must be a positive integer, got {n!r}.")
-    n = min(int(n), ref.shape[0])
+    n = min(int_in_range(n, "n", 1), ref.shape[0])
     cand = np.flatnonzero(ref[:, 1] >= np.median(ref[:, 1]))
     if cand.size < n:
         cand = np.arange(ref.shape[0])
@@ -483,11 +475,7 @@ def lip_points(
         Fewer than two points on either lip (the point set does not cover the mouth).
     """
     ref = _points(np.asarray(reference_points, dtype=np.float64)[None], "reference_points")[0]
-    lm = np.asarray(reference_landmarks, dtype=np.float64)
-    if lm.shape != (68, 2) or not np.all(np.isfinite(lm)):
-        raise InvalidSignalError(
-            f"reference_landmarks must be 68 finite (x, y) points, got shape {lm.shape}."
-        )
+    lm = as_array(reference_landmarks, "reference_landmarks", (68, 2), layout="of (x, y) points")
     lips = np.arange(48, 68)
     width = float(np.linalg.norm(lm[54] - lm[48]))
     d = np.linalg.norm(ref[:, None] - lm[lips][None], axis=2)
@@ -633,8 +621,8 @@ def av_offset(
         raise InvalidSignalError(
             f"{a.size} frames are too few for lags up to +-{k} frames (need >= {k + 3})."
         )
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(e))):
-        raise InvalidSignalError("aperture or envelope contains NaN/Inf.")
+    check_finite(a, "aperture", at=("frame",))
+    check_finite(e, "audio_envelope", at=("frame",))
     best_c, best_k = -math.inf, 0
     scale_a = max(1.0, float(np.abs(a).max(initial=0.0)))
     scale_e = max(1.0, float(np.abs(e).max(initial=0.0)))
@@ -670,13 +658,7 @@ def diversity(samples: ArrayLike) -> float:
         the ``S`` samples: the RMS distance from the sample mean, averaged over frames. 0 for
         identical samples (and for ``S = 1``).
     """
-    s = np.asarray(samples, dtype=np.float64)
-    if s.ndim != 4 or s.shape[3] != 2 or min(s.shape) < 1:
-        raise InvalidSignalError(
-            f"samples must have shape (n_samples, n_frames, n_points, 2), got {s.shape}."
-        )
-    if not np.all(np.isfinite(s)):
-        raise InvalidSignalError("samples contains NaN/Inf.")
+    s = as_array(samples, "samples", ("n_samples", "n_frames", "n_points", 2))
     d = s - s.mean(axis=0, keepdims=True)
     return float(np.mean(np.sqrt(np.mean(np.sum(d**2, axis=3), axis=(0, 2)))))
 

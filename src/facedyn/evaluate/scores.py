@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal, stats
 
+from facedyn._validation import check_finite, int_in_range
 from facedyn.errors import InvalidSignalError
 from facedyn.evaluate.metrics import _masked_truth, step_mask
 
@@ -73,8 +74,7 @@ def _inputs(
             f"samples must have shape (n_samples, {', '.join(map(str, t.shape))}) like the "
             f"truth (n_frames, n_points, 2), got {s.shape}."
         )
-    if not np.all(np.isfinite(s)):
-        raise InvalidSignalError("samples contain NaN/Inf; synthesize finite motion.")
+    check_finite(s, "samples", at=("sample", "frame", "point"), fix="synthesize finite motion")
     return t, s, m
 
 
@@ -274,9 +274,8 @@ def pit_by_frame(
     """
     t, _s, m = _inputs(truth, samples, mask)
     T = t.shape[0]
-    if isinstance(parts, bool) or int(parts) < 1:
-        raise InvalidSignalError(f"parts must be a positive integer, got {parts!r}.")
-    edges = np.round(np.linspace(0, T, int(parts) + 1)).astype(np.int64)
+    parts = int_in_range(parts, "parts", 1)
+    edges = np.round(np.linspace(0, T, parts + 1)).astype(np.int64)
     v = pit_values(truth, samples, mask, seed=seed)
     w = np.repeat(m[:, :, None], 2, axis=2)
     frame = np.nonzero(w)[0]  # the frame of each value, in the order of pit_values

@@ -9,8 +9,6 @@ are friendly to colorblind people", 2008.
 
 from __future__ import annotations
 
-import math
-import numbers
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -22,6 +20,7 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
 from facedyn._atomic import atomic_path
+from facedyn._validation import as_array, check_finite
 from facedyn.errors import InvalidSignalError
 
 __all__ = [
@@ -93,32 +92,20 @@ def _label(name: str) -> str:
 # --------------------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------------------
+_PLOT_FIX = "remove or interpolate the bad values before plotting"
+
+
 def _finite(arr: NDArray[Any], what: str) -> None:
-    if not np.all(np.isfinite(arr)):
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise InvalidSignalError(
-            f"{what} of shape {arr.shape} contains NaN/Inf (first at index {bad}); remove or "
-            "interpolate the bad values before plotting."
-        )
+    check_finite(arr, what, fix=_PLOT_FIX)
 
 
 def _as_array(x: ArrayLike, what: str) -> NDArray[np.float64]:
-    try:
-        return np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidSignalError(
-            f"{what} must be a real numeric array; it could not be converted to float ({exc})."
-        ) from exc
+    return as_array(x, what, None, finite=False)
 
 
 def _as_points(x: ArrayLike, what: str, n_points: int | None = None) -> NDArray[np.float64]:
     """Validate finite points of shape (l, 2)."""
-    arr = _as_array(x, what)
-    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1:
-        raise InvalidSignalError(
-            f"{what} must have shape (n_points, 2) with (x, y) pixel columns, got shape "
-            f"{arr.shape}."
-        )
+    arr = as_array(x, what, ("n_points", 2), layout="with (x, y) pixel columns", finite=False)
     if n_points is not None and arr.shape[0] != n_points:
         raise InvalidSignalError(
             f"{what} has {arr.shape[0]} points but the other point set has {n_points}; pass "
@@ -130,14 +117,8 @@ def _as_points(x: ArrayLike, what: str, n_points: int | None = None) -> NDArray[
 
 def _as_trajectories(x: ArrayLike, what: str) -> NDArray[np.float64]:
     """Validate finite point trajectories of shape (T, l, 2)."""
-    arr = _as_array(x, what)
-    if arr.ndim != 3 or arr.shape[2] != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise InvalidSignalError(
-            f"{what} must have shape (n_frames, n_points, 2) with time on axis 0, got shape "
-            f"{arr.shape}."
-        )
-    _finite(arr, what)
-    return arr
+    shape = ("n_frames", "n_points", 2)
+    return as_array(x, what, shape, layout="with time on axis 0", nan_fix=_PLOT_FIX)
 
 
 def _as_series(
@@ -145,12 +126,8 @@ def _as_series(
 ) -> NDArray[np.float64]:
     """Validate a finite 1-D series (of length ``n`` if given; NaN allowed with ``gaps``, as
     long as some value is finite)."""
-    arr = _as_array(x, what)
-    if arr.ndim != 1 or arr.shape[0] < 1:
-        raise InvalidSignalError(
-            f"{what} must be a 1-D array of shape (n_samples,), got shape {arr.shape}"
-            + ("; average the channels first." if arr.ndim == 2 else ".")
-        )
+    fix = "average the channels first" if np.ndim(x) == 2 else ""
+    arr = as_array(x, what, ("n_samples",), finite=False, fix=fix)
     if n is not None and arr.shape[0] != n:
         raise InvalidSignalError(
             f"{what} has {arr.shape[0]} samples but the reference series has {n}; pass series "
@@ -177,24 +154,6 @@ def _as_image(img: ArrayLike, what: str) -> NDArray[Any]:
         arr = arr.astype(np.float64)
         _finite(arr, what)
     return arr
-
-
-def _positive(value: Any, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidSignalError(f"{what}={value!r} must be a positive number.") from exc
-    if not (math.isfinite(v) and v > 0.0):
-        raise InvalidSignalError(f"{what}={value!r} must be a positive finite number.")
-    return v
-
-
-def _index(value: Any, what: str, upper: int | None = None) -> int:
-    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 0:
-        raise InvalidSignalError(f"{what}={value!r} must be a non-negative integer.")
-    if upper is not None and value >= upper:
-        raise InvalidSignalError(f"{what}={value!r} is out of range; it must be < {upper}.")
-    return int(value)
 
 
 def save_figure(fig: Figure, path: PathLike, dpi: int = 120) -> None:

@@ -16,8 +16,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from facedyn._validation import int_in_range
 from facedyn.errors import InvalidSignalError, NotFittedError
-from facedyn.figures._style import _STYLE, OKABE_ITO, PathLike, _finite, _index, _save
+from facedyn.figures._style import _STYLE, OKABE_ITO, PathLike, _finite, _save
 
 __all__ = [
     "plot_innovation_histograms",
@@ -143,7 +144,11 @@ def plot_innovation_histograms(ica: Any, path: PathLike, component: int | None =
     """
     S, kurt = _fitted_sources(ica)
     k = S.shape[1]
-    comp = typical_component(ica) if component is None else _index(component, "component", k)
+    comp = (
+        typical_component(ica)
+        if component is None
+        else int_in_range(component, "component", 0, k - 1)
+    )
     dens = list(getattr(ica, "densities_", []) or [])
 
     def edges_of(i: int) -> NDArray[np.float64] | None:

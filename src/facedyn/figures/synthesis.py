@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
+from facedyn._validation import int_in_range, positive
 from facedyn.errors import InvalidSignalError
 from facedyn.figures._style import (
     _LINESTYLES,
@@ -26,8 +27,6 @@ from facedyn.figures._style import (
     _as_points,
     _as_series,
     _as_trajectories,
-    _index,
-    _positive,
     _save,
 )
 
@@ -125,8 +124,8 @@ def plot_error_field(
     img = _as_image(image, "image")
     truth = _as_points(truth_points, "truth_points")
     synth = _as_points(synth_points, "synth_points", truth.shape[0])
-    frame_index = _index(frame_index, "frame_index")
-    scale = _positive(scale, "scale")
+    frame_index = int_in_range(frame_index, "frame_index", 0)
+    scale = positive(scale, "scale")
     d = synth - truth
     mag = np.hypot(d[:, 0], d[:, 1])
     rms = float(np.sqrt(np.mean(mag**2)))
@@ -219,8 +218,8 @@ def plot_point_error_trace(
     Driven by Speech", ECCV 2004, section 6, Fig. 3.
     """
     e = _as_series(errors, "errors", gaps=True)
-    fps = _positive(fps, "fps")
-    point_index = _index(point_index, "point_index")
+    fps = positive(fps, "fps")
+    point_index = int_in_range(point_index, "point_index", 0)
     series = {str(label): e}
     for name, values in (others or {}).items():
         if str(name) in series:
@@ -341,8 +340,8 @@ def plot_filmstrip(
     Driven by Speech", ECCV 2004, section 5-6, Fig. 4.
     """
     x = _as_series(waveform, "waveform")
-    rate = _positive(rate, "rate")
-    fps = _positive(fps, "fps")
+    rate = positive(rate, "rate")
+    fps = positive(fps, "fps")
     P = _as_trajectories(synth_points, "synth_points")
     T, n_pts = P.shape[:2]
     try:
@@ -351,7 +350,7 @@ def plot_filmstrip(
         raise InvalidSignalError("frame_indices must be a list of integer frame indices.") from exc
     if not idx_list:
         raise InvalidSignalError("frame_indices is empty; give at least one frame to show.")
-    idx = [_index(i, f"frame_indices[{j}]", T) for j, i in enumerate(idx_list)]
+    idx = [int_in_range(i, f"frame_indices[{j}]", 0, T - 1) for j, i in enumerate(idx_list)]
     tri = np.asarray(triangles)
     if (
         tri.ndim != 2

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from facedyn._validation import as_array, int_in_range
 from facedyn.errors import FacedynConvergenceWarning, InvalidSignalError
 from facedyn.identify import _subspace as _ss
 
@@ -107,22 +108,17 @@ def _sequences(xs: Any, what: str, width: int) -> list[Array]:
             f"{what} must be a non-empty list of arrays of shape (T_k, {width}), one per "
             f"sequence (time on axis 0)"
         )
-    out = []
-    for k, s in enumerate(xs):
-        a = np.asarray(s, dtype=np.float64)
-        if a.ndim != 2 or a.shape[0] == 0 or a.shape[1] != width:
-            raise InvalidSignalError(
-                f"{what} sequence {k} has shape {a.shape}; expected (T_k, {width}) with "
-                f"T_k >= 1 (the model's channels)"
-            )
-        if not np.all(np.isfinite(a)):
-            t, i = np.argwhere(~np.isfinite(a))[0]
-            raise InvalidSignalError(
-                f"{what} sequence {k} contains NaN or Inf (first at sample {t}, channel {i}); "
-                f"interpolate or drop those samples first"
-            )
-        out.append(a)
-    return out
+    return [
+        as_array(
+            s,
+            f"{what} sequence {k}",
+            ("T_k", width),
+            layout="(time on axis 0, T_k >= 1, the model's channels)",
+            at=("sample", "channel"),
+            nan_fix="interpolate or drop those samples first",
+        )
+        for k, s in enumerate(xs)
+    ]
 
 
 # --------------------------------------------------------------------------- the problem
@@ -478,8 +474,7 @@ def oe_refine(
     radius = float(radius)
     if not radius > 0:
         raise InvalidSignalError(f"radius must be > 0 (np.inf: unconstrained), got {radius!r}")
-    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 0:
-        raise InvalidSignalError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    int_in_range(max_iter, "max_iter", 0)
     offsets = bool(offsets)
 
     def result(Am, Bm, Cm, Dm, x0s, cs, c_end, it, conv, msg):

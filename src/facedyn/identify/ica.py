@@ -35,7 +35,7 @@ from sklearn.base import BaseEstimator
 from sklearn.decomposition import FastICA
 from sklearn.exceptions import ConvergenceWarning
 
-from facedyn._validation import check_fitted, fix_signs
+from facedyn._validation import as_array, check_fitted, fix_signs, int_in_range, positive
 from facedyn.errors import (
     FacedynConvergenceWarning,
     IdentificationError,
@@ -56,33 +56,20 @@ _PAPER = (
 # --------------------------------------------------------------------------------------
 def _as_signal(x: ArrayLike, what: str) -> NDArray[np.float64]:
     """Validate a finite real signal of shape (T, p) (or (T,) -> (T, 1)) and return float64."""
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidSignalError(
-            f"{what} must be a real numeric array of shape (T, p); it could not be converted "
-            f"to float ({exc})."
-        ) from exc
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise InvalidSignalError(
-            f"{what} must have shape (T, p) with time on axis 0, got shape {arr.shape}; "
-            "reshape it to (n_samples, n_channels)."
-        )
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise InvalidSignalError(
-            f"{what} of shape {arr.shape} contains NaN/Inf (first at sample {bad[0]}, channel "
-            f"{bad[1]}); remove or interpolate the bad samples before calling facedyn.identify.ica."
-        )
-    return arr
+    return as_array(
+        x,
+        what,
+        ("T", "p"),
+        column=True,
+        layout="with time on axis 0",
+        fix="reshape it to (n_samples, n_channels)",
+        at=("sample", "channel"),
+        nan_fix="remove or interpolate the bad samples before calling facedyn.identify.ica",
+    )
 
 
 def _check_n(n: Any) -> int:
-    if not isinstance(n, numbers.Integral) or isinstance(n, bool) or n < 0:
-        raise InvalidSignalError(f"n={n!r} must be a non-negative integer number of samples.")
-    return int(n)
+    return int_in_range(n, "n", 0, hint="the number of samples")
 
 
 def _check_rng(rng: Any) -> np.random.Generator:
@@ -165,9 +152,7 @@ def ljung_box(x: ArrayLike, lags: int = 20, lengths: ArrayLike | None = None) ->
     one_d = arr0.ndim == 1
     arr = _as_signal(x, "x")
     T = arr.shape[0]
-    if not isinstance(lags, numbers.Integral) or isinstance(lags, bool) or lags < 1:
-        raise InvalidSignalError(f"lags={lags!r} must be a positive integer (e.g. 20).")
-    lags = int(lags)
+    lags = int_in_range(lags, "lags", 1, hint="e.g. 20")
     if T <= lags:
         raise InsufficientDataError(
             f"ljung_box needs more than lags={lags} samples, got T={T}; pass a longer signal "
@@ -346,9 +331,7 @@ def robust_outliers(
     """
     X = _as_signal(e, "e (innovations)")
     T = X.shape[0]
-    k = float(threshold)
-    if not (math.isfinite(k) and k > 0.0):
-        raise InvalidSignalError(f"threshold={threshold!r} must be a positive number (e.g. 7).")
+    k = positive(threshold, "threshold", hint="e.g. 7")
     if mask is None:
         m = np.ones(T, bool)
     else:
@@ -526,12 +509,11 @@ class DynamicICA(BaseEstimator):
 
     # ---------------------------------------------------------------- fit
     def _validate_params(self, p: int) -> int:
-        k = p if self.n_components is None else self.n_components
-        if not isinstance(k, numbers.Integral) or isinstance(k, bool) or not (1 <= k <= p):
-            raise IdentificationError(
-                f"n_components={self.n_components!r} must be an integer in [1, {p}] (the "
-                f"number of innovation channels) or None for all {p}."
-            )
+        hint = f"the number of innovation channels, or None for all {p}"
+        k = int_in_range(
+            self.n_components, "n_components", 1, p, error=IdentificationError, none=True, hint=hint
+        )
+        k = p if k is None else k
         if not (
             self.bins == "fd"
             or (isinstance(self.bins, numbers.Integral) and not isinstance(self.bins, bool))
@@ -544,15 +526,10 @@ class DynamicICA(BaseEstimator):
                 f"min_bins={self.min_bins!r} and max_bins={self.max_bins!r} must satisfy "
                 "2 <= min_bins <= max_bins."
             )
-        if not (isinstance(self.max_iter, numbers.Integral) and self.max_iter >= 1):
-            raise IdentificationError(f"max_iter={self.max_iter!r} must be a positive integer.")
-        if not (float(self.tol) > 0.0):
-            raise IdentificationError(f"tol={self.tol!r} must be a positive float.")
-        if not (isinstance(self.ljung_box_lags, numbers.Integral) and self.ljung_box_lags >= 1):
-            raise IdentificationError(
-                f"ljung_box_lags={self.ljung_box_lags!r} must be a positive integer."
-            )
-        return int(k)
+        int_in_range(self.max_iter, "max_iter", 1, error=IdentificationError)
+        positive(self.tol, "tol", error=IdentificationError)
+        int_in_range(self.ljung_box_lags, "ljung_box_lags", 1, error=IdentificationError)
+        return k
 
     def _seed(self) -> int:
         rs = self.random_state

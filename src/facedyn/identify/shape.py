@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from facedyn._validation import check_fitted, fix_signs
+from facedyn._validation import as_array, check_fitted, fix_signs, int_in_range
 from facedyn.errors import InvalidSignalError
 
 __all__ = ["ShapePCA", "motion_energy"]
@@ -23,19 +23,15 @@ __all__ = ["ShapePCA", "motion_energy"]
 
 def _as_points(points: ArrayLike, what: str = "points") -> NDArray[np.float64]:
     """Validate a point array of shape (T, l, 2) and return it as float64."""
-    arr = np.asarray(points, dtype=np.float64)
-    if arr.ndim != 3 or arr.shape[2] != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise InvalidSignalError(
-            f"{what} must have shape (n_frames, n_points, 2) with (x, y) in the last axis, "
-            f"got shape {arr.shape}; reshape tracks to (T, l, 2) before calling ShapePCA."
-        )
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise InvalidSignalError(
-            f"{what} of shape {arr.shape} contains NaN/Inf (first at frame {bad[0]}, point "
-            f"{bad[1]}); interpolate or drop lost points before fitting the shape model."
-        )
-    return arr
+    return as_array(
+        points,
+        what,
+        ("n_frames", "n_points", 2),
+        layout="with (x, y) in the last axis",
+        fix="reshape tracks to (T, l, 2) before calling ShapePCA",
+        at=("frame", "point"),
+        nan_fix="interpolate or drop lost points before fitting the shape model",
+    )
 
 
 class ShapePCA:
@@ -175,12 +171,13 @@ class ShapePCA:
             if self.max_components is not None:
                 k = min(k, int(self.max_components))
         else:
-            k = int(self.n_components)
-            if k != self.n_components or not (1 <= k <= max_k):
-                raise InvalidSignalError(
-                    f"n_components={self.n_components!r} must be an integer in [1, {max_k}] "
-                    f"= [1, min(n_frames, 2 * n_points)] for points of shape {arr.shape}."
-                )
+            k = int_in_range(
+                self.n_components,
+                "n_components",
+                1,
+                max_k,
+                hint=f"[1, min(n_frames, 2 * n_points)] for points of shape {arr.shape}",
+            )
         Vt = Vt[:k]
         # Deterministic sign: largest-magnitude loading of each component positive.
         Vt = Vt * fix_signs(Vt)[:, None]

@@ -16,7 +16,6 @@ innovations ``e`` are the business of :mod:`facedyn.identify.ica`.
 
 from __future__ import annotations
 
-import numbers
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -26,7 +25,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator
 
-from facedyn._validation import check_fitted
+from facedyn._validation import as_array, check_fitted, int_in_range
 from facedyn.errors import (
     FacedynWarning,
     InsufficientDataError,
@@ -75,23 +74,19 @@ def _as_list(x: Any, what: str) -> tuple[list[Array], bool]:
         seqs, was_list = list(x), True
     else:
         seqs, was_list = [x], False
-    out = []
-    for k, s in enumerate(seqs):
-        a = np.asarray(s, dtype=np.float64)
-        if a.ndim == 1:
-            a = a[:, None]
-        if a.ndim != 2 or a.shape[0] == 0 or a.shape[1] == 0:
-            raise InvalidSignalError(
-                f"{what} sequence {k} has shape {np.shape(s)}; expected a non-empty array of "
-                f"shape (T, channels) (time on axis 0), or a list of such arrays"
-            )
-        if not np.all(np.isfinite(a)):
-            bad = np.argwhere(~np.isfinite(a))[0]
-            raise InvalidSignalError(
-                f"{what} sequence {k} contains NaN or Inf (first at sample {bad[0]}, channel "
-                f"{bad[1]}); interpolate or drop those samples before identification"
-            )
-        out.append(a)
+    out = [
+        as_array(
+            s,
+            f"{what} sequence {k}",
+            ("T", "channels"),
+            column=True,
+            layout="(time on axis 0)",
+            fix="give a non-empty array of that shape, or a list of such arrays",
+            at=("sample", "channel"),
+            nan_fix="interpolate or drop those samples before identification",
+        )
+        for k, s in enumerate(seqs)
+    ]
     widths = {a.shape[1] for a in out}
     if len(widths) != 1:
         raise InvalidSignalError(
@@ -417,20 +412,13 @@ class DecoupledSubspaceID(BaseEstimator):
         self.order_rule = order_rule
 
     # ------------------------------------------------------------------ validation
-    @staticmethod
-    def _positive_int(name: str, v: Any, low: int = 1) -> int:
-        if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < low:
-            raise InvalidSignalError(f"{name} must be an integer >= {low}, got {v!r}")
-        return int(v)
-
     def _params(self, us: list[Array], ys: list[Array]) -> tuple[int, int]:
         m, p = us[0].shape[1], ys[0].shape[1]
-        for name, v in (("n_det", self.n_det), ("n_stoch", self.n_stoch)):
-            if v is not None and (not isinstance(v, numbers.Integral) or v < 0):
-                raise InvalidSignalError(f"{name} must be None or an integer >= 0, got {v!r}")
-        self._positive_int("refine_steps", self.refine_steps, 0)
-        self._positive_int("cv_folds", self.cv_folds, 2)
-        cap = self._positive_int("max_horizon", self.max_horizon, 2)
+        int_in_range(self.n_det, "n_det", 0, none=True)
+        int_in_range(self.n_stoch, "n_stoch", 0, none=True)
+        int_in_range(self.refine_steps, "refine_steps", 0)
+        int_in_range(self.cv_folds, "cv_folds", 2)
+        cap = int_in_range(self.max_horizon, "max_horizon", 2)
         if self.method not in METHODS:
             raise InvalidSignalError(
                 f"method must be 'paper' or 'refined' or 'oe', got {self.method!r}"
@@ -467,12 +455,8 @@ class DecoupledSubspaceID(BaseEstimator):
                 while s > 2 and not self._enough(us, s, s, m, p):
                     s -= 1
         else:
-            s = self._positive_int("horizon", self.horizon)
-        P = (
-            s
-            if self.input_window is None
-            else self._positive_int("input_window", self.input_window)
-        )
+            s = int_in_range(self.horizon, "horizon", 1)
+        P = s if self.input_window is None else int_in_range(self.input_window, "input_window", 1)
         return s, P
 
     def _stable(self) -> tuple[bool, bool]:

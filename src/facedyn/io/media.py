@@ -28,6 +28,7 @@ import numpy as np
 import soundfile as sf
 
 from facedyn._atomic import atomic_path
+from facedyn._validation import check_finite, int_in_range, positive
 from facedyn.errors import (
     EmptyMediaError,
     InvalidSamplesError,
@@ -100,15 +101,19 @@ class Audio:
                 f"Audio samples must be mono, shape (n_samples,), got shape {x.shape}; "
                 "downmix first (e.g. samples.mean(axis=1))."
             )
-        if not np.all(np.isfinite(x)):
-            raise MediaArgumentError("Audio samples contain NaN or Inf; clean the signal first.")
+        check_finite(
+            x,
+            "Audio samples",
+            error=MediaArgumentError,
+            at=("sample",),
+            fix="clean the signal first",
+        )
         rate = self.rate
         if isinstance(rate, float) and rate.is_integer():
             rate = int(rate)
-        if not isinstance(rate, int | np.integer) or isinstance(rate, bool) or rate <= 0:
-            raise MediaArgumentError(f"Audio rate must be a positive integer in Hz, got {rate!r}.")
+        rate = int_in_range(rate, "Audio rate", 1, error=MediaArgumentError, hint="in Hz")
         object.__setattr__(self, "samples", x)
-        object.__setattr__(self, "rate", int(rate))
+        object.__setattr__(self, "rate", rate)
 
     @property
     def duration(self) -> float:
@@ -359,12 +364,15 @@ def _count_frames(
 
 
 def _check_range(start: int, stop: int | None) -> None:
-    if isinstance(start, bool) or not isinstance(start, int | np.integer) or start < 0:
-        raise MediaArgumentError(f"start must be an integer >= 0, got {start!r}.")
-    if stop is not None and (
-        isinstance(stop, bool) or not isinstance(stop, int | np.integer) or stop < start
-    ):
-        raise MediaArgumentError(f"stop must be None or an integer >= start={start}, got {stop!r}.")
+    int_in_range(start, "start", 0, error=MediaArgumentError, hint="the first frame to read")
+    int_in_range(
+        stop,
+        "stop",
+        start,
+        error=MediaArgumentError,
+        none=True,
+        hint=f"the frame after the last one to read, at least start={start}",
+    )
 
 
 def iter_frames(
@@ -716,10 +724,8 @@ def _add_h264(
 
 def _check_encoder(fps: float, crf: int, preset: str) -> None:
     """MediaArgumentError for a bad ``fps``, ``crf`` or ``preset`` of the H.264 writer."""
-    if not (isinstance(fps, int | float | np.number) and math.isfinite(fps) and fps > 0):
-        raise MediaArgumentError(f"fps must be a finite number > 0, got {fps!r}.")
-    if isinstance(crf, bool) or not isinstance(crf, int | np.integer) or not 0 <= crf <= 51:
-        raise MediaArgumentError(f"crf must be an integer in [0, 51], got {crf!r}.")
+    positive(fps, "fps", error=MediaArgumentError)
+    int_in_range(crf, "crf", 0, 51, error=MediaArgumentError)
     if preset not in X264_PRESETS:
         raise MediaArgumentError(f"preset {preset!r} is unknown; use one of {X264_PRESETS}.")
 

@@ -62,7 +62,14 @@ from scipy.signal import firwin, resample_poly
 from scipy.signal.windows import hann
 
 from facedyn._atomic import atomic_path
-from facedyn._validation import check_fitted, fix_signs
+from facedyn._validation import (
+    as_array,
+    check_finite,
+    check_fitted,
+    fix_signs,
+    int_in_range,
+    positive,
+)
 from facedyn._version import __version__
 from facedyn.errors import (
     AudioFeatureError,
@@ -198,18 +205,19 @@ def _to_mono(samples: ArrayLike) -> NDArray[np.float64]:
     x = x.astype(np.float64, copy=False)
     if x.size == 0:
         raise AudioFeatureError("audio has no samples; check the audio stream of the file.")
-    if not np.all(np.isfinite(x)):
-        raise AudioFeatureError(
-            "audio samples contain NaN/Inf; the decoder output is corrupt - re-extract the audio."
-        )
+    check_finite(
+        x,
+        "audio samples",
+        error=AudioFeatureError,
+        at=("sample",),
+        fix="the decoder output is corrupt - re-extract the audio",
+    )
     return x
 
 
 def _check_positive(**values: float) -> None:
     for name, v in values.items():
-        ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
-        if not (ok and math.isfinite(v) and v > 0):
-            raise AudioFeatureError(f"{name}={v!r} must be a positive finite number.")
+        positive(v, name, error=AudioFeatureError)
 
 
 def _resample_ratio(rate: float) -> tuple[int, int]:
@@ -374,18 +382,12 @@ def frame_periodograms(
     """
     x = _to_mono(samples)
     _check_positive(rate=rate, fps=fps, window_ms=window_ms)
-    n_frames = _check_count("n_frames", n_frames)
-    n_coeffs = _check_count("n_coeffs", n_coeffs)
+    n_frames = int_in_range(n_frames, "n_frames", 1, error=AudioFeatureError)
+    n_coeffs = int_in_range(n_coeffs, "n_coeffs", 1, error=AudioFeatureError)
     _check_duration(x.size, rate, fps, n_frames)
     return _periodograms(
         _resample(x, rate), fps, n_frames, window_ms, n_coeffs, log_power, float(lead_ms)
     )
-
-
-def _check_count(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise AudioFeatureError(f"{name}={value!r} must be a positive integer.")
-    return int(value)
 
 
 #: Lowest mel band edge, Hz (below it is mostly hum and breath, not speech).
@@ -527,8 +529,8 @@ def frame_features(
         )
     x = _to_mono(samples)
     _check_positive(rate=rate, fps=fps, window_ms=params.window_ms)
-    n_frames = _check_count("n_frames", n_frames)
-    _check_count("n_mels", params.n_mels)
+    n_frames = int_in_range(n_frames, "n_frames", 1, error=AudioFeatureError)
+    int_in_range(params.n_mels, "n_mels", 1, error=AudioFeatureError)
     _check_duration(x.size, rate, fps, n_frames)
     centres = np.arange(n_frames) / fps + float(lead) * 1e-3
     frames = _frames(_resample(x, rate), centres, _window_len(params.window_ms))
@@ -584,11 +586,13 @@ def estimate_lead(
     The audio RMS is computed for frames ``-K ... T - 1 + K`` around the slice (the clip's own
     audio, zero outside it), so every lag correlates all ``T`` mouth frames (Pearson correlation).
     """
-    m = np.asarray(mouth_motion, dtype=np.float64)
-    if m.ndim != 1 or not np.all(np.isfinite(m)):
-        raise AudioFeatureError(
-            f"mouth_motion must be a finite 1-D series (one value per frame), got shape {m.shape}."
-        )
+    m = as_array(
+        mouth_motion,
+        "mouth_motion",
+        ("n_frames",),
+        layout="(one value per frame)",
+        error=AudioFeatureError,
+    )
     x = _to_mono(samples)
     _check_positive(rate=rate, fps=fps, max_lead_ms=max_lead_ms, window_ms=window_ms)
     n = m.size
@@ -669,27 +673,17 @@ class AudioPCA:
 
     @staticmethod
     def _check_matrix(P: ArrayLike, what: str = "P") -> NDArray[np.float64]:
-        X = np.asarray(P, dtype=np.float64)
-        if X.ndim != 2 or X.shape[0] < 1 or X.shape[1] < 1:
-            raise InvalidSignalError(
-                f"{what} must have shape (n_frames, n_coeffs), got shape {X.shape}."
-            )
-        if not np.all(np.isfinite(X)):
-            raise InvalidSignalError(f"{what} of shape {X.shape} contains NaN/Inf.")
-        return X
+        return as_array(P, what, ("n_frames", "n_coeffs"), at=("frame", "coefficient"))
 
     def fit(self, P: ArrayLike, y: object = None) -> AudioPCA:
         """Learn mean, scale and principal directions from training rows ``P`` (T, n_features)."""
         X = self._check_matrix(P)
         t, d = X.shape
-        k = self.n_components
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 1 <= k <= min(t, d):
-            raise InvalidSignalError(
-                f"n_components={k!r} must be an integer in [1, min(n_frames, n_coeffs)] = "
-                f"[1, {min(t, d)}] for training periodograms of shape {X.shape}; give more "
-                "training frames or fewer components."
-            )
-        k = int(k)
+        hint = (
+            f"[1, min(n_frames, n_coeffs)] for training periodograms of shape {X.shape}; give "
+            "more training frames or fewer components"
+        )
+        k = int_in_range(self.n_components, "n_components", 1, min(t, d), hint=hint)
         mean = X.mean(axis=0)
         scale = np.ones(d)
         if self.standardize:
@@ -959,9 +953,9 @@ def extract_features(
     samples, rate = _unpack_audio(audio)
     x = _to_mono(samples)
     _check_positive(rate=rate, fps=fps, window_ms=params.window_ms)
-    n_frames = _check_count("n_frames", n_frames)
-    _check_count("n_coeffs", params.n_coeffs)
-    _check_count("u_dim", params.u_dim)
+    n_frames = int_in_range(n_frames, "n_frames", 1, error=AudioFeatureError)
+    int_in_range(params.n_coeffs, "n_coeffs", 1, error=AudioFeatureError)
+    int_in_range(params.u_dim, "u_dim", 1, error=AudioFeatureError)
     a, b = _resolve_train(train, n_frames)
     _check_duration(x.size, rate, fps, n_frames)
     if params.lead_ms is None:
@@ -1125,7 +1119,7 @@ class StreamingPeriodogram:
         self._mel = params if params is not None and params.features == "logmel" else None
         self.rate = float(rate)
         self.fps = float(fps)
-        self.n_coeffs = _check_count("n_coeffs", n_coeffs)
+        self.n_coeffs = int_in_range(n_coeffs, "n_coeffs", 1, error=AudioFeatureError)
         self.log_power = bool(log_power)
         self.lead_ms = float(lead_ms)
         self.n_win = _window_len(window_ms)
@@ -1181,9 +1175,7 @@ class StreamingPeriodogram:
             The sample count ``n``: frame ``frame`` is returned by the push that brings the
             total received to ``n`` or more (sample ``n - 1`` is the last one it waits for).
         """
-        if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or frame < 0:
-            raise AudioFeatureError(f"frame={frame!r} must be an integer >= 0.")
-        t = int(frame)
+        t = int_in_range(frame, "frame", 0, error=AudioFeatureError)
         # smallest n with floor(n / rate * fps + 1e-9) > t (the batch frame count)
         n = max(0, math.ceil((t + 1) * self.rate / self.fps))
         while n > 0 and self._n_total(n - 1) > t:

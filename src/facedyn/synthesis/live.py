@@ -74,6 +74,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facedyn._atomic import atomic_path
+from facedyn._validation import int_in_range, positive
 from facedyn._version import __version__
 from facedyn.errors import (
     AudioTooShortError,
@@ -310,8 +311,7 @@ class FileSource(_Source):
 
     def __init__(self, path: str | os.PathLike[str], paced: bool = True, chunk_ms: float = 10.0):
         super().__init__()
-        if not (isinstance(chunk_ms, int | float) and math.isfinite(chunk_ms) and chunk_ms > 0):
-            raise ConfigError(f"--chunk-ms must be a number > 0, got {chunk_ms!r}.")
+        positive(chunk_ms, "--chunk-ms", error=ConfigError)
         from facedyn.io.media import read_audio
 
         self.audio: Audio = read_audio(path)
@@ -367,8 +367,7 @@ class LiveParams:
             raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}.")
         if self.display not in ("drop", "wait"):
             raise ConfigError(f"display must be 'drop' or 'wait', got {self.display!r}.")
-        if isinstance(self.queue, bool) or not isinstance(self.queue, int) or self.queue < 1:
-            raise ConfigError(f"queue must be an integer >= 1 (frames), got {self.queue!r}.")
+        int_in_range(self.queue, "queue", 1, error=ConfigError, hint="frames")
 
 
 @dataclass(frozen=True)

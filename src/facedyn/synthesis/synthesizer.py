@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from facedyn._atomic import atomic_path
 from facedyn._progress import Progress, get_logger
+from facedyn._validation import as_array, check_finite
 from facedyn._version import __version__
 from facedyn.errors import (
     AudioFeatureError,
@@ -1243,12 +1244,10 @@ class Synthesizer:
         """
         if n_samples < 1:
             raise FacedynError(f"n_samples must be >= 1, got {n_samples}.")
-        u = np.asarray(u, dtype=np.float64)
         k = self.model.system.D_d_.shape[1]
-        if u.ndim != 2 or u.shape[1] != k or not np.all(np.isfinite(u)):
-            raise FacedynError(
-                f"u must be finite, of shape (T, {k}) (the model's speech input), got {u.shape}."
-            )
+        u = as_array(
+            u, "u", ("T", k), error=FacedynError, empty=True, layout="(the model's speech input)"
+        )
         ys, pts = [], []
         desc = f"synthesize ({self.mode}, {u.shape[0]} frames)"
         with Progress(n_samples, desc, unit="sample", enabled=progress) as bar:
@@ -1298,8 +1297,7 @@ class Synthesizer:
         """Like :meth:`step`, returning the frames' speech input and shape coordinates too."""
         stream = self._check_started("step")
         x = np.asarray(chunk, dtype=np.float64)
-        if x.size and not np.all(np.isfinite(x)):
-            raise AudioFeatureError("audio chunk contains NaN or Inf samples.")
+        check_finite(x, "audio chunk", error=AudioFeatureError, at=("sample",))
         return self._emit(stream.push(x))
 
     def step(self, chunk: ArrayLike) -> NDArray[np.float64]:
@@ -1325,8 +1323,9 @@ class Synthesizer:
 
 def _check_audio(audio: Audio, fps: float) -> None:
     x = np.asarray(audio.samples)
-    if not np.all(np.isfinite(x)):
-        raise AudioFeatureError("the speech contains NaN/Inf samples; give a valid sound file.")
+    check_finite(
+        x, "the speech", error=AudioFeatureError, at=("sample",), fix="give a valid sound file"
+    )
     if x.shape[0] / audio.rate < 1.0 / fps:
         raise AudioTooShortError(
             f"the speech lasts {x.shape[0] / audio.rate:.4f} s, shorter than one video frame "
