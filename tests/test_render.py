@@ -178,7 +178,7 @@ def test_warp_rejects_bad_input(rng):
         warp_piecewise_affine(img, pts, pts, tri + 100)
     bad = pts.copy()
     bad[3, 0] = np.nan
-    with pytest.raises(RenderError, match="dst_points contains NaN"):
+    with pytest.raises(RenderError, match=r"dst_points of shape \(\d+, 2\) contains NaN/Inf"):
         warp_piecewise_affine(img, pts, bad, tri)
     with pytest.raises(RenderError, match="image must have shape"):
         warp_piecewise_affine(img[None], pts, pts, tri)

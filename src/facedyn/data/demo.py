@@ -73,9 +73,11 @@ from scipy.spatial import Delaunay
 
 from facedyn._atomic import atomic_path
 from facedyn._progress import Progress
+from facedyn._validation import as_array, positive
 from facedyn.data._speech import synthesize_speech
 from facedyn.errors import DemoError, PointOutsideMeshError
 from facedyn.identify._subspace import simulate
+from facedyn.render.warp import barycentric, warp_piecewise_affine
 
 __all__ = ["DemoClip", "DemoTruth", "load_truth", "make_demo", "project_points"]
 
@@ -578,20 +580,17 @@ def make_demo(
     is the undeformed photograph (the speech starts after a 0.25 s lead-in, so ``u(0) = 0``).
     The mesh moves by ``basis`` weighted with ``y`` passed through a smooth soft limit.
     Frame ``t`` is frame 0 warped piecewise-affinely (section 5) from ``rest`` to
-    ``vertices[t]`` with :func:`facedyn.render.texture.warp_piecewise_affine`; so a frame-0 point
-    inside
-    the mesh keeps its barycentric coordinates in its triangle (:func:`project_points`).
+    ``vertices[t]`` with :func:`facedyn.render.warp.warp_piecewise_affine`; so a frame-0 point
+    inside the mesh keeps its barycentric coordinates in its triangle (:func:`project_points`).
     """
     import soundfile as sf
 
     from facedyn.io.media import Audio, write_video
-    from facedyn.render.texture import warp_piecewise_affine
 
     W, H = (int(size[0]), int(size[1]))
     if W % 2 or H % 2 or W < 64 or H < 48:
         raise DemoError(f"size must be (width, height), both even and >= (64, 48); got {size}.")
-    if not (np.isfinite(fps) and fps > 0):
-        raise DemoError(f"fps must be a positive number, got {fps!r}.")
+    positive(fps, "fps", error=DemoError)
     n_frames = round(seconds * fps)
     if not np.isfinite(seconds) or n_frames < 1:
         raise DemoError(f"seconds must give at least one frame at {fps} fps, got {seconds!r}.")
@@ -731,20 +730,11 @@ def project_points(
     DemoError
         Bad ``points0`` shape or ``outside`` value.
     """
-    pts = np.asarray(points0, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
-        raise DemoError(f"points0 must be a finite (l, 2) array of (x, y) px, got {pts.shape}.")
+    pts = as_array(points0, "points0", ("l", 2), error=DemoError, empty=True, layout="of (x, y) px")
     if outside not in ("raise", "static", "nan"):
         raise DemoError(f"outside must be 'raise', 'static' or 'nan', got {outside!r}.")
     tri = truth.triangles
-    v0 = truth.vertices[0]
-    a, b, c = v0[tri[:, 0]], v0[tri[:, 1]], v0[tri[:, 2]]  # (M, 2)
-    e1, e2 = b - a, c - a
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    d = pts[:, None, :] - a[None]  # (l, M, 2)
-    w1 = (d[..., 0] * e2[:, 1] - d[..., 1] * e2[:, 0]) / det
-    w2 = (e1[:, 0] * d[..., 1] - e1[:, 1] * d[..., 0]) / det
-    w = np.stack([1 - w1 - w2, w1, w2], axis=-1)  # (l, M, 3)
+    w = barycentric(pts, truth.vertices[0][tri])  # (l, M, 3)
     score = w.min(axis=-1)
     j = np.argmax(score, axis=1)
     inside = score[np.arange(len(pts)), j] >= -tol

@@ -1,43 +1,45 @@
-"""Piecewise-affine mesh warp and textured rendering of synthesised shapes (paper, section 5).
+"""Textured rendering of synthesised shapes (paper, section 5).
 
 The paper renders a synthesised shape by warping a texture taken from the training frame whose
 shape is closest: the face is covered by a triangle mesh on the tracked points and each triangle
-is mapped affinely, ``x -> A(x) x + b(x)`` with ``A, b`` constant on every triangle.
+is mapped affinely, ``x -> A(x) x + b(x)`` with ``A, b`` constant on every triangle (the one
+piecewise-affine map, :mod:`facedyn.render.warp`).
 
 This module provides
 
-- :func:`triangulate`: a Delaunay mesh of a (mean) shape with border slivers removed;
-- :func:`rasterize_mesh` / :class:`MeshRaster`: the triangle-index image of a destination mesh;
-- :func:`warp_piecewise_affine`: the vectorised backward warp (one ``cv2.remap`` per frame);
 - :class:`TextureRenderer`: a scikit-learn style estimator that stores the training shapes and
-  their (JPEG/PNG compressed) frames, and renders new shapes from the nearest training texture.
+  their (JPEG/PNG compressed) frames, and renders new shapes from the nearest training texture;
+- :func:`render_video`, :func:`label_frame`, :func:`draw_points`: writing rendered frames;
+- :func:`triangulate`, :func:`rasterize_mesh` / :class:`MeshRaster` and
+  :func:`warp_piecewise_affine`, from :mod:`facedyn.render.warp`, under their old names here.
 
-Points are ``(x, y)`` in pixels with the origin at the top-left corner; images are ``uint8``
-``(H, W, 3)`` RGB (``(H, W)`` grey images are accepted too).
-
-References
-----------
-P. Saisan, A. Bissacco, A. Chiuso, S. Soatto, "Modeling and Synthesis of Facial Motion Driven
-by Speech", ECCV 2004, section 5 ("Synthesis").
+Points and images as in :mod:`facedyn.render.warp`; the reference is the paper's section 5
+(P. Saisan, A. Bissacco, A. Chiuso, S. Soatto, ECCV 2004).
 """
 
 from __future__ import annotations
 
-import threading
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import Delaunay, QhullError, cKDTree
+from scipy.spatial import cKDTree
 from sklearn.base import BaseEstimator
 
 from facedyn._progress import Progress
-from facedyn._validation import check_fitted
+from facedyn._validation import as_array, check_fitted, int_in_range, positive
 from facedyn.errors import RenderError
 from facedyn.io.modelfile import register_component
+from facedyn.render.warp import (
+    MeshRaster,
+    _as_points,
+    _as_triangles,
+    rasterize_mesh,
+    triangulate,
+    warp_piecewise_affine,
+)
 
 __all__ = [
     "MeshRaster",
@@ -49,413 +51,6 @@ __all__ = [
     "triangulate",
     "warp_piecewise_affine",
 ]
-
-_SHIFT = 4  # sub-pixel bits used when rasterising triangles with cv2.fillConvexPoly
-_PAD = 2  # background pixels kept around the mesh bounding box
-_WORK = threading.local()  # per-thread scratch buffers, reused from frame to frame
-
-
-def _scratch(name: str, shape: tuple[int, ...], dtype: type) -> np.ndarray:
-    """A per-thread reusable buffer of ``shape``; its content is undefined.
-
-    Reusing memory between frames avoids the page faults of freshly mapped multi-megabyte
-    arrays, which otherwise cost as much as the warp itself.
-    """
-    n = int(np.prod(shape))
-    buf = getattr(_WORK, name, None)
-    if buf is None or buf.size < n or buf.dtype != dtype:
-        buf = np.empty(max(n, 1), dtype=dtype)
-        setattr(_WORK, name, buf)
-    return buf[:n].reshape(shape)
-
-
-# --------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------
-def _as_points(points: ArrayLike, name: str, n_points: int | None = None) -> NDArray[np.float64]:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise RenderError(
-            f"{name} must have shape (n_points, 2) of (x, y) pixels, got shape {p.shape}; "
-            "pass one frame's points, e.g. shapes[t]"
-        )
-    if n_points is not None and p.shape[0] != n_points:
-        raise RenderError(
-            f"{name} has {p.shape[0]} points but the mesh has {n_points}; "
-            "source and destination points must correspond one to one"
-        )
-    if not np.all(np.isfinite(p)):
-        raise RenderError(f"{name} contains NaN or Inf; drop or interpolate lost points first")
-    return p
-
-
-def _as_triangles(triangles: ArrayLike, n_points: int) -> NDArray[np.intp]:
-    t = np.asarray(triangles)
-    if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
-        raise RenderError(
-            f"triangles must have shape (n_triangles, 3) with n_triangles >= 1, got {t.shape}; "
-            "build them with facedyn.render.texture.triangulate(mean_shape)"
-        )
-    if not np.issubdtype(t.dtype, np.integer):
-        raise RenderError(f"triangles must be integer vertex indices, got dtype {t.dtype}")
-    if t.min() < 0 or t.max() >= n_points:
-        raise RenderError(
-            f"triangles index vertices {t.min()}..{t.max()} but there are only {n_points} "
-            "points; the triangles were built for a different point set"
-        )
-    return t.astype(np.intp, copy=False)
-
-
-def _check_image(image: ArrayLike) -> np.ndarray:
-    img = np.asarray(image)
-    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):
-        raise RenderError(
-            f"image must have shape (H, W, 3) RGB or (H, W) grey, got shape {img.shape}"
-        )
-    if img.dtype not in (np.uint8, np.uint16, np.float32):
-        raise RenderError(
-            f"image dtype {img.dtype} is not supported; use uint8 (or uint16/float32)"
-        )
-    if img.shape[0] < 2 or img.shape[1] < 2:
-        raise RenderError(f"image of shape {img.shape} is too small to warp")
-    return img
-
-
-# --------------------------------------------------------------------------------------
-# triangulation
-# --------------------------------------------------------------------------------------
-def _min_angles_and_areas(
-    points: NDArray[np.float64], tri: NDArray[np.intp]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    v = points[tri]  # (M, 3, 2)
-    e = np.roll(v, -1, axis=1) - v  # edge i: v[i] -> v[i+1]
-    lengths = np.linalg.norm(e, axis=2)
-    area = 0.5 * np.abs(e[:, 0, 0] * e[:, 2, 1] - e[:, 0, 1] * e[:, 2, 0])
-    # angle at vertex i between edges (i -> i+1) and (i -> i-1)
-    a = e
-    b = -np.roll(e, 1, axis=1)
-    cosang = np.einsum("mij,mij->mi", a, b) / np.maximum(
-        lengths * np.roll(lengths, 1, axis=1), np.finfo(float).tiny
-    )
-    angles = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
-    return angles.min(axis=1), area
-
-
-def triangulate(points: ArrayLike, min_angle_deg: float = 10.0) -> NDArray[np.intp]:
-    """Delaunay mesh of a shape with the slivers on its border removed.
-
-    Parameters
-    ----------
-    points : array_like of shape (n_points, 2)
-        The (mean) shape, ``(x, y)`` pixels. The same triangles are used for every frame.
-    min_angle_deg : float, default 10.0
-        A triangle on the border of the mesh whose smallest angle is below this (in degrees),
-        or whose area is nearly zero, is dropped. Dropping is repeated, so slivers that become
-        border triangles after a removal are peeled too.
-
-    Returns
-    -------
-    triangles : ndarray of shape (n_triangles, 3), int
-        Vertex indices into ``points``.
-
-    Raises
-    ------
-    RenderError
-        Fewer than 3 points, NaN/Inf, all points collinear, or every triangle is a sliver.
-
-    Notes
-    -----
-    The Delaunay triangulation of a point set covers its convex hull, and the hull of tracked
-    face points usually carries long thin triangles between nearly collinear border points.
-    They carry no texture and their affine maps (section 5, ``x -> A x + b`` per triangle) are
-    badly conditioned, so they are removed. Interior triangles are kept whatever their shape:
-    removing one would punch a hole in the warp.
-    """
-    p = _as_points(points, "points")
-    if p.shape[0] < 3:
-        raise RenderError(f"triangulate needs at least 3 points, got {p.shape[0]}")
-    if not 0.0 <= float(min_angle_deg) < 60.0:
-        raise RenderError(f"min_angle_deg must be in [0, 60), got {min_angle_deg}")
-    try:
-        tri = Delaunay(p).simplices.astype(np.intp)
-    except QhullError as exc:
-        raise RenderError(
-            f"cannot triangulate {p.shape[0]} points (are they all collinear or duplicated?): "
-            f"{str(exc).splitlines()[0]}"
-        ) from exc
-    scale2 = float(np.ptp(p, axis=0).max()) ** 2
-    min_ang, area = _min_angles_and_areas(p, tri)
-    bad = (min_ang < min_angle_deg) | (area <= 1e-9 * scale2)
-    keep = np.ones(len(tri), dtype=bool)
-    while True:
-        idx = np.flatnonzero(keep)
-        edges = np.sort(tri[idx][:, [[0, 1], [1, 2], [2, 0]]], axis=2).reshape(-1, 2)
-        _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-        on_border = (counts[inverse.ravel()] == 1).reshape(-1, 3).any(axis=1)
-        drop = idx[on_border & bad[idx]]
-        if drop.size == 0:
-            break
-        keep[drop] = False
-        if not keep.any():
-            raise RenderError(
-                f"every triangle of the {p.shape[0]}-point mesh is a sliver with an angle "
-                f"below {min_angle_deg} degrees; lower min_angle_deg or check the points"
-            )
-    return tri[keep]
-
-
-# --------------------------------------------------------------------------------------
-# rasterisation and warp
-# --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class MeshRaster:
-    """Triangle-index image of a destination mesh, reusable while the mesh does not move.
-
-    Attributes
-    ----------
-    labels : ndarray of shape (h, w), int32
-        ``labels[r, c] = j + 1`` if pixel ``(x0 + c, y0 + r)`` lies in triangle ``j``, else 0.
-    x0, y0 : int
-        Top-left corner of ``labels`` in the image.
-    image_shape : tuple of int
-        ``(H, W)`` of the images this raster is for.
-    dst_points : ndarray of shape (n_points, 2)
-        The destination points it was rasterised from (checked on use).
-    n_triangles : int
-        Number of triangles rasterised.
-    """
-
-    labels: NDArray[np.int32]
-    x0: int
-    y0: int
-    image_shape: tuple[int, int]
-    dst_points: NDArray[np.float64]
-    n_triangles: int
-
-
-def _raster_labels(
-    p: NDArray[np.float64], tri: NDArray[np.intp], H: int, W: int, reuse: bool
-) -> tuple[NDArray[np.int32], int, int]:
-    """Label image over the clipped bounding box of the mesh (see :func:`rasterize_mesh`)."""
-    lo = np.floor(p.min(axis=0)).astype(int) - _PAD
-    hi = np.ceil(p.max(axis=0)).astype(int) + _PAD + 1
-    x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
-    x1, y1 = min(int(hi[0]), W), min(int(hi[1]), H)
-    if x1 <= x0 or y1 <= y0:  # the mesh lies entirely outside the image
-        x0, y0, x1, y1 = 0, 0, 1, 1
-    shape = (y1 - y0, x1 - x0)
-    if reuse:
-        labels = _scratch("labels", shape, np.int32)
-        labels.fill(0)
-    else:
-        labels = np.zeros(shape, dtype=np.int32)
-    # fillConvexPoly wants int32 coordinates; keep them in a safe range for far-off meshes
-    q = np.clip(np.rint((p - (x0, y0)) * (1 << _SHIFT)), -(2**28), 2**28).astype(np.int32)
-    polys = q[tri]
-    fill = cv2.fillConvexPoly
-    for j in range(polys.shape[0]):
-        fill(labels, polys[j], j + 1, cv2.LINE_8, _SHIFT)
-    return labels, x0, y0
-
-
-def rasterize_mesh(
-    dst_points: ArrayLike, triangles: ArrayLike, image_shape: Sequence[int]
-) -> MeshRaster:
-    """Rasterise the triangle index of every pixel covered by the destination mesh.
-
-    Parameters
-    ----------
-    dst_points : array_like of shape (n_points, 2)
-        Mesh vertices in the output image, ``(x, y)`` pixels.
-    triangles : array_like of shape (n_triangles, 3), int
-        Vertex indices (see :func:`triangulate`).
-    image_shape : sequence of int
-        Shape of the output image; only ``(H, W)`` is used.
-
-    Returns
-    -------
-    MeshRaster
-        Labels over the bounding box of the mesh (plus a small margin), clipped to the image.
-
-    Notes
-    -----
-    Each triangle is filled with ``cv2.fillConvexPoly`` at 1/16 pixel vertex precision, in
-    order, so a pixel on an edge shared by two triangles takes the later one (both affine maps
-    agree on the shared edge, so the choice does not change the warp) and pixels within about
-    half a pixel outside the mesh border are included (their map is extrapolated).
-    """
-    p = _as_points(dst_points, "dst_points")
-    tri = _as_triangles(triangles, p.shape[0])
-    H, W = int(image_shape[0]), int(image_shape[1])
-    labels, x0, y0 = _raster_labels(p, tri, H, W, reuse=False)
-    return MeshRaster(labels, x0, y0, (H, W), p.copy(), int(tri.shape[0]))
-
-
-def _affine_coefficients(
-    src: NDArray[np.float64], dst: NDArray[np.float64], tri: NDArray[np.intp]
-) -> NDArray[np.float32]:
-    """Per-triangle maps dst -> src as a (6, M + 1) table; column 0 is the identity.
-
-    Rows are ``a_x, b_x, c_x, a_y, b_y, c_y`` with ``src_x = a_x x + b_x y + c_x`` (and y).
-    """
-    d = dst[tri]
-    s = src[tri]
-    e1, e2 = d[:, 1] - d[:, 0], d[:, 2] - d[:, 0]
-    f1, f2 = s[:, 1] - s[:, 0], s[:, 2] - s[:, 0]
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    scale2 = np.maximum(np.einsum("mi,mi->m", e1, e1), np.einsum("mi,mi->m", e2, e2))
-    degenerate = np.abs(det) <= 1e-9 * np.maximum(scale2, 1e-12)
-    inv_det = np.where(degenerate, 0.0, 1.0 / np.where(degenerate, 1.0, det))
-    # inverse of [e1 e2] (columns): 1/det [[e2y, -e2x], [-e1y, e1x]]
-    inv = np.empty((len(tri), 2, 2))
-    inv[:, 0, 0] = e2[:, 1] * inv_det
-    inv[:, 0, 1] = -e2[:, 0] * inv_det
-    inv[:, 1, 0] = -e1[:, 1] * inv_det
-    inv[:, 1, 1] = e1[:, 0] * inv_det
-    F = np.stack([f1, f2], axis=2)  # (M, 2, 2): columns f1, f2
-    A = F @ inv  # (M, 2, 2)
-    b = s[:, 0] - np.einsum("mij,mj->mi", A, d[:, 0])
-    # a degenerate destination triangle covers (at most) a line of pixels: map it to the
-    # centroid of its source triangle instead of dividing by zero
-    b[degenerate] = s[degenerate].mean(axis=1)
-    table = np.empty((6, len(tri) + 1), dtype=np.float32)
-    table[:, 0] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
-    table[0, 1:], table[1, 1:], table[2, 1:] = A[:, 0, 0], A[:, 0, 1], b[:, 0]
-    table[3, 1:], table[4, 1:], table[5, 1:] = A[:, 1, 0], A[:, 1, 1], b[:, 1]
-    return table
-
-
-def warp_piecewise_affine(
-    image: ArrayLike,
-    src_points: ArrayLike,
-    dst_points: ArrayLike,
-    triangles: ArrayLike,
-    outside: str = "source",
-    feather_px: float = 0.0,
-    *,
-    raster: MeshRaster | None = None,
-) -> np.ndarray:
-    """Deform ``image`` so that mesh vertex ``i`` moves from ``src_points[i]`` to ``dst_points[i]``.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W, 3) or (H, W), uint8
-        Texture to deform (RGB or grey; uint16 and float32 work too).
-    src_points : array_like of shape (n_points, 2)
-        Mesh vertices in ``image``, ``(x, y)`` pixels.
-    dst_points : array_like of shape (n_points, 2)
-        Where the vertices go in the output, ``(x, y)`` pixels.
-    triangles : array_like of shape (n_triangles, 3), int
-        Mesh triangles (see :func:`triangulate`), shared by source and destination.
-    outside : {"source", "zero"}, default "source"
-        Pixels outside the destination mesh are copied from ``image`` unchanged, or set to 0.
-    feather_px : float, default 0.0
-        If positive, the warped face is blended into the outside over a band of about this
-        width (rounded to whole pixels) inside the mesh border, which hides the seam: the
-        weight of the warped texture is ``clip(2 * box_mean(mask) - 1, 0, 1)`` over a
-        ``(2r + 1)``-pixel box, rising linearly from 0 at a straight border to 1 at ``r`` px
-        inside. Where the mesh reaches the image edge there is no seam and no blending.
-    raster : MeshRaster, optional
-        Precomputed :func:`rasterize_mesh` of ``dst_points`` (saves the rasterisation when the
-        destination mesh is fixed and only the source moves).
-
-    Returns
-    -------
-    ndarray, same shape and dtype as ``image``
-
-    Raises
-    ------
-    RenderError
-        Bad shapes, NaN points, triangles out of range, unknown ``outside``, or a ``raster``
-        made for other points or another image size.
-
-    Notes
-    -----
-    Section 5 of the paper: the warp is ``x -> A(x) x + b(x)`` with ``(A, b)`` constant on each
-    triangle. It is applied backwards: every output pixel ``x`` inside destination triangle
-    ``j`` samples ``image`` at ``A_j x + b_j`` (the affine map of triangle ``j`` from its
-    destination to its source vertices), bilinearly. The triangle index of every pixel comes
-    from a raster (:func:`rasterize_mesh`), the per-pixel maps from a gather into the table of
-    per-triangle coefficients, and the sampling from a single ``cv2.remap`` (fixed-point
-    bilinear, 1/32 pixel) over the bounding box of the mesh. Pixels outside the mesh get the
-    identity map, so ``outside="source"`` costs nothing extra. Source positions beyond the
-    image border replicate the edge pixels.
-    """
-    img = _check_image(image)
-    src = _as_points(src_points, "src_points")
-    dst = _as_points(dst_points, "dst_points", n_points=src.shape[0])
-    tri = _as_triangles(triangles, src.shape[0])
-    if outside not in ("source", "zero"):
-        raise RenderError(f'outside must be "source" or "zero", got {outside!r}')
-    feather = float(feather_px)
-    if not np.isfinite(feather) or feather < 0:
-        raise RenderError(f"feather_px must be a finite number >= 0, got {feather_px}")
-    H, W = img.shape[:2]
-    if raster is None:
-        labels, x0, y0 = _raster_labels(dst, tri, H, W, reuse=True)
-    else:
-        if raster.image_shape != (H, W):
-            raise RenderError(
-                f"raster was made for images of shape {raster.image_shape}, got {(H, W)}"
-            )
-        if raster.n_triangles != tri.shape[0] or not np.array_equal(raster.dst_points, dst):
-            raise RenderError(
-                "raster was made for other destination points or triangles; "
-                "rebuild it with rasterize_mesh(dst_points, triangles, image.shape)"
-            )
-        labels, x0, y0 = raster.labels, raster.x0, raster.y0
-
-    table = _affine_coefficients(src, dst, tri)
-    h, w = labels.shape
-    c = _scratch("coef", (6, h, w), np.float32)
-    np.take(table, labels, axis=1, out=c, mode="clip")  # (6, h, w): per-pixel coefficients
-    xs = np.arange(x0, x0 + w, dtype=np.float32)[None, :]
-    ys = np.arange(y0, y0 + h, dtype=np.float32)[:, None]
-    c[0] *= xs
-    c[1] *= ys
-    c[0] += c[1]
-    c[0] += c[2]  # source x of every output pixel
-    c[3] *= xs
-    c[4] *= ys
-    c[3] += c[4]
-    c[3] += c[5]  # source y
-    map1 = _scratch("map1", (h, w, 2), np.int16)
-    map2 = _scratch("map2", (h, w), np.uint16)
-    cv2.convertMaps(c[0], c[3], cv2.CV_16SC2, dstmap1=map1, dstmap2=map2)
-    squeeze = img.ndim == 3 and img.shape[2] == 1
-    src_img = np.ascontiguousarray(img[:, :, 0] if squeeze else img)
-    region = (slice(y0, y0 + h), slice(x0, x0 + w))
-    inside = labels > 0
-    if outside == "source":
-        out = src_img.copy()
-    else:
-        out = np.zeros_like(src_img)
-    roi = out[region]
-    cv2.remap(src_img, map1, map2, cv2.INTER_LINEAR, dst=roi, borderMode=cv2.BORDER_REPLICATE)
-    if outside == "zero":
-        roi[~inside] = 0
-    if feather > 0:
-        # weight of the warped texture: 2 * (box mean of the mesh mask) - 1, clipped to
-        # [0, 1]; across a straight border it rises linearly from 0 to 1 over r pixels inside
-        r = max(1, round(feather))
-        alpha = cv2.boxFilter(
-            inside.astype(np.float32), -1, (2 * r + 1, 2 * r + 1), borderType=cv2.BORDER_REPLICATE
-        )
-        alpha *= np.float32(2.0)
-        alpha -= np.float32(1.0)
-        np.clip(alpha, 0.0, 1.0, out=alpha)
-        base = src_img[region] if outside == "source" else np.zeros_like(roi)
-        if img.dtype == np.uint8:  # fast path (OpenCV, rounds to nearest)
-            roi[...] = cv2.blendLinear(roi, base, alpha, np.float32(1.0) - alpha)
-        else:
-            a3 = alpha[:, :, None] if roi.ndim == 3 else alpha
-            blended = roi * a3 + base * (np.float32(1.0) - a3)
-            if np.issubdtype(img.dtype, np.integer):
-                info = np.iinfo(img.dtype)
-                blended = np.clip(np.rint(blended), info.min, info.max)
-            roi[...] = blended
-    return out[:, :, None] if squeeze else out
-
 
 # --------------------------------------------------------------------------------------
 # textured rendering
@@ -555,17 +150,16 @@ class TextureRenderer(BaseEstimator):
         RenderError
             Mismatched counts, bad shapes or dtypes, undecodable textures, bad parameters.
         """
-        S = np.asarray(shapes, dtype=np.float64)
-        if S.ndim != 3 or S.shape[2] != 2 or S.shape[0] == 0:
-            raise RenderError(f"shapes must have shape (n_frames, n_points, 2), got {S.shape}")
-        if not np.all(np.isfinite(S)):
-            raise RenderError("shapes contain NaN or Inf; fit only on fully tracked frames")
-        q = self.jpeg_quality
-        if q is not None and not (isinstance(q, int | np.integer) and 1 <= int(q) <= 100):
-            raise RenderError(f"jpeg_quality must be an int in [1, 100] or None, got {q!r}")
-        feather = float(self.feather_px)
-        if not np.isfinite(feather) or feather < 0:
-            raise RenderError(f"feather_px must be a finite number >= 0, got {self.feather_px}")
+        S = as_array(
+            shapes,
+            "shapes",
+            ("n_frames", "n_points", 2),
+            error=RenderError,
+            at=("frame", "point"),
+            nan_fix="fit only on fully tracked frames",
+        )
+        q = int_in_range(self.jpeg_quality, "jpeg_quality", 1, 100, error=RenderError, none=True)
+        positive(self.feather_px, "feather_px", error=RenderError, zero=True)
 
         n = S.shape[0]
         if isinstance(frames, np.ndarray) and frames.ndim >= 3 and frames.dtype != object:

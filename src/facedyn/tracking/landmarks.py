@@ -88,9 +88,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import Delaunay, QhullError
 
+from facedyn._validation import as_array
 from facedyn.errors import LandmarkBackendMissingError, LandmarkInputError
+from facedyn.render import warp as _warp
+from facedyn.render.warp import PiecewiseAffineMap
 from facedyn.tracking import _litert_mesh
 
 __all__ = [
@@ -200,6 +202,9 @@ _CROP = 3.0
 
 
 # ------------------------------------------------------------------------------ results
+_FIX_68 = "give the 68 finite (x, y) points of one face"
+
+
 @dataclass(frozen=True)
 class Landmarks:
     """The 68 landmarks of one face in one image.
@@ -232,11 +237,7 @@ class Landmarks:
 
     def __post_init__(self) -> None:
         p = np.array(self.points, dtype=np.float64)
-        if p.shape != (N_LANDMARKS, 2) or not np.isfinite(p).all():
-            raise LandmarkInputError(
-                f"Landmarks.points must be a finite array of shape ({N_LANDMARKS}, 2), got "
-                f"shape {np.shape(self.points)}; pass the 68 (x, y) points of one face."
-            )
+        as_array(p, "Landmarks.points", (N_LANDMARKS, 2), error=LandmarkInputError, fix=_FIX_68)
         p.setflags(write=False)
         object.__setattr__(self, "points", p)
         if self.mesh is not None:
@@ -857,13 +858,16 @@ def _interocular(points: NDArray[np.float64]) -> float:
 def _points(landmarks: Landmarks | ArrayLike, what: str = "landmarks") -> NDArray[np.float64]:
     if landmarks is None:
         raise LandmarkInputError(f"{what} is None (no face was found on that frame?).")
-    p = landmarks.points if isinstance(landmarks, Landmarks) else np.asarray(landmarks, float)
-    if p.shape != (N_LANDMARKS, 2) or not np.isfinite(p).all():
-        raise LandmarkInputError(
-            f"{what} must be a Landmarks or a finite array of shape ({N_LANDMARKS}, 2), got "
-            f"shape {np.shape(p)}."
-        )
-    return p
+    if isinstance(landmarks, Landmarks):
+        return landmarks.points
+    return as_array(
+        landmarks,
+        what,
+        (N_LANDMARKS, 2),
+        error=LandmarkInputError,
+        layout="(or a Landmarks)",
+        fix=_FIX_68,
+    )
 
 
 def face_size(landmarks: Landmarks | ArrayLike) -> FaceSize:
@@ -983,95 +987,6 @@ def lower_face_polygon(
 
 
 # ---------------------------------------------------------------------- piecewise affine
-@dataclass(frozen=True)
-class PiecewiseAffineMap:
-    """A piecewise-affine map between two landmark sets; call it on points.
-
-    Attributes
-    ----------
-    src, dst : ndarray of shape (n, 2), float64
-        Corresponding points in the source and destination images.
-    triangles : ndarray of shape (k, 3), int
-        Delaunay triangles of ``src`` (indices into ``src``), degenerate ones removed.
-    affines : ndarray of shape (k, 2, 3), float64
-        Per triangle, ``dst = A @ [x, y, 1]`` for source points of that triangle.
-    """
-
-    src: NDArray[np.float64]
-    dst: NDArray[np.float64]
-    triangles: NDArray[np.intp]
-    affines: NDArray[np.float64]
-    _delaunay: Delaunay = field(repr=False, compare=False)
-    _keep: NDArray[np.intp] = field(repr=False, compare=False)
-
-    def triangle_of(self, points: ArrayLike) -> NDArray[np.intp]:
-        """Index into ``triangles`` of the triangle whose affine map each point gets.
-
-        A point inside a triangle gets that triangle; a point outside the hull (or inside a
-        removed degenerate triangle) gets the triangle nearest to it (Euclidean distance).
-
-        Parameters
-        ----------
-        points : ndarray of shape (m, 2)
-
-        Returns
-        -------
-        ndarray of shape (m,), int
-        """
-        x = _check_xy(points, "points")
-        simplex = self._delaunay.find_simplex(x)
-        tri = np.where(simplex >= 0, self._keep[np.maximum(simplex, 0)], -1)
-        miss = tri < 0
-        if miss.any():
-            tri[miss] = _nearest_triangle(x[miss], self.src[self.triangles])
-        return tri
-
-    def __call__(self, points: ArrayLike) -> NDArray[np.float64]:
-        """Map points from the source image to the destination image.
-
-        Parameters
-        ----------
-        points : ndarray of shape (m, 2)
-            ``(x, y)`` in source pixels.
-
-        Returns
-        -------
-        ndarray of shape (m, 2), float64
-            ``(x, y)`` in destination pixels.
-        """
-        x = _check_xy(points, "points")
-        a = self.affines[self.triangle_of(x)]
-        return np.einsum("mij,mj->mi", a, np.column_stack([x, np.ones(len(x))]))
-
-
-def _check_xy(points: ArrayLike, what: str) -> NDArray[np.float64]:
-    if points is None:
-        raise LandmarkInputError(f"{what} is None (no face was found on that frame?).")
-    x = np.asarray(points, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] != 2 or not np.isfinite(x).all():
-        raise LandmarkInputError(
-            f"{what} must be a finite array of shape (m, 2) of (x, y) pixels, got shape "
-            f"{np.shape(points)}."
-        )
-    return x
-
-
-def _seg_dist2(x: NDArray, a: NDArray, b: NDArray) -> NDArray:
-    """Squared distance of points x (m, 1, 2) to segments a-b (1, k, 2): (m, k)."""
-    ab = b - a
-    t = np.clip(np.sum((x - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
-    return np.sum((x - a - t[..., None] * ab) ** 2, -1)
-
-
-def _nearest_triangle(x: NDArray[np.float64], corners: NDArray[np.float64]) -> NDArray[np.intp]:
-    """For points outside every triangle: the triangle with the nearest edge, (m,)."""
-    xm = x[:, None, :]
-    d = np.minimum.reduce(
-        [_seg_dist2(xm, corners[None, :, i], corners[None, :, (i + 1) % 3]) for i in range(3)]
-    )
-    return np.argmin(d, axis=1)
-
-
 def piecewise_affine_map(
     src_landmarks: Landmarks | ArrayLike,
     dst_landmarks: Landmarks | ArrayLike,
@@ -1106,43 +1021,15 @@ def piecewise_affine_map(
 
     Notes
     -----
-    Triangles whose source area is below ``1e-6`` of the squared RMS spread of the points
-    are removed (their affine map is ill-conditioned); points inside them get the nearest
-    remaining triangle. Coincident source points are merged by the triangulation.
+    The map is :func:`facedyn.render.warp.piecewise_affine_map`, the one piecewise-affine map
+    of the package (its Notes say which triangles it drops), raising
+    :class:`LandmarkInputError`.
     """
     s = src_landmarks.points if isinstance(src_landmarks, Landmarks) else src_landmarks
     d = dst_landmarks.points if isinstance(dst_landmarks, Landmarks) else dst_landmarks
-    s, d = _check_xy(s, "src_landmarks"), _check_xy(d, "dst_landmarks")
-    if s.shape != d.shape:
-        raise LandmarkInputError(
-            f"src_landmarks and dst_landmarks must correspond point for point, got shapes "
-            f"{s.shape} and {d.shape}."
-        )
-    if indices is not None:
-        idx = np.asarray(indices, dtype=np.intp).ravel()
-        if idx.size and (idx.min() < -len(s) or idx.max() >= len(s)):
-            raise LandmarkInputError(f"indices must lie in [0, {len(s)}), got {idx}.")
-        s, d = s[idx], d[idx]
-    if len(s) < 3:
-        raise LandmarkInputError(f"a piecewise-affine map needs >= 3 points, got {len(s)}.")
-    try:
-        tri = Delaunay(s)
-    except QhullError as e:
-        raise LandmarkInputError(
-            f"the {len(s)} source landmarks cannot be triangulated (all on a line?): {e}"
-        ) from e
-    simp = tri.simplices
-    a, b, c = s[simp[:, 0]], s[simp[:, 1]], s[simp[:, 2]]
-    u, v = b - a, c - a
-    area = 0.5 * np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
-    spread2 = float(np.mean(np.sum((s - s.mean(0)) ** 2, axis=1)))
-    ok = area > 1e-6 * spread2
-    if not ok.any():
-        raise LandmarkInputError("every triangle of the source landmarks is degenerate.")
-    keep = np.full(len(simp), -1, dtype=np.intp)
-    keep[ok] = np.arange(int(ok.sum()))
-    simp = simp[ok]
-    # Solve [x y 1] (3x3 per triangle) @ A^T = dst corners (3x2 per triangle).
-    m = np.concatenate([s[simp], np.ones((len(simp), 3, 1))], axis=2)
-    affines = np.linalg.solve(m, d[simp]).transpose(0, 2, 1)
-    return PiecewiseAffineMap(s, d, simp, affines, tri, keep)
+    for what, x in (("src_landmarks", s), ("dst_landmarks", d)):
+        if x is None:
+            raise LandmarkInputError(f"{what} is None (no face was found on that frame?).")
+    return _warp.piecewise_affine_map(
+        s, d, indices, error=LandmarkInputError, names=("src_landmarks", "dst_landmarks")
+    )
