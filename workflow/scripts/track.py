@@ -5,20 +5,18 @@ from facedyn.pipeline._common import for_each_clip, run_logged
 from facedyn.pipeline.track import track_clip
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
-clips = list(
-    zip(sm.input.videos, sm.output.tracks, sm.output.stats, sm.output.figures, strict=True)
-)
+# output.stats (tracks.json) is written by Tracks.save beside each tracks.npz
+clips = list(zip(sm.input.videos, sm.output.tracks, sm.output.figures, strict=True))
 
 
 def track_one(clip):
-    video, tracks, stats, figure = clip
+    video, tracks, figure = clip
     track_clip(
         video,
         tracks,
         sm.params.tracking,
         reference=sm.input.reference or None,
         figure=figure,
-        stats=stats,
     )
 
 

@@ -66,10 +66,7 @@ _STYLE = {
 #: Axis labels (with units) of the columns the evaluation and sweep tables use.
 _LABELS = {
     "rmse_px": "RMS point error (px)",
-    "mae_px": "mean point error (px)",
-    "max_px": "max point error (px)",
     "aperture_corr": "mouth-aperture correlation",
-    "aperture_rmse_px": "mouth-aperture RMS error (px)",
     "velocity_error_px": "velocity error (px/frame)",
     "energy_score": "energy score (px)",
     "rmse_motion_px": "RMS error of the motion about each clip's mean (px)",
@@ -77,11 +74,6 @@ _LABELS = {
     "n_det": "deterministic order $n_d$",
     "n_stoch": "stochastic order $n_s$",
     "u_dim": "speech inputs $m$",
-    "horizon": "horizon $i$",
-    "deterministic_rmse_px": "RMS error of E[y|u] (px)",
-    "full_rmse_px": "RMS error, full model (px)",
-    "deterministic_aperture_corr": "aperture correlation of E[y|u]",
-    "full_aperture_corr": "aperture correlation, full model",
 }
 
 

@@ -45,11 +45,6 @@ from facedyn.errors import (
 
 __all__ = ["DynamicICA", "LjungBoxResult", "amari_index", "ljung_box", "robust_outliers"]
 
-_PAPER = (
-    'P. Saisan, A. Bissacco, A. Chiuso, S. Soatto, "Modeling and Synthesis of Facial Motion '
-    'Driven by Speech", ECCV 2004, section 4.2, eq. (9)-(10).'
-)
-
 
 # --------------------------------------------------------------------------------------
 # validation helpers

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from facedyn.figures._style import PathLike
-from facedyn.pipeline._common import as_tracking_params, write_json
+from facedyn.pipeline._common import as_tracking_params
 
 
 def load_reference(path: PathLike):
@@ -36,7 +35,6 @@ def track_clip(
     *,
     reference: PathLike | None = None,
     figure: PathLike | None = None,
-    stats: PathLike | None = None,
 ):
     """Track one clip and write ``tracks.npz`` (+ statistics JSON and the Fig. 2 QC figure).
 
@@ -51,16 +49,14 @@ def track_clip(
         section).
     reference : path, optional
         A ``tracks.npz`` of the dataset's reference clip (or a model) whose point set is reused.
-    figure, stats : path, optional
-        Where to write the tracked-points figure and another copy of the statistics JSON.
+    figure : path, optional
+        Where to write the tracked-points figure.
     """
     from facedyn.tracking.tracker import track
 
     ref = load_reference(reference) if reference else None
     tracks = track(video, as_tracking_params(params), reference=ref, progress=True)
     tracks.save(out)
-    if stats is not None and Path(stats) != Path(out).with_suffix(".json"):
-        write_json(stats, tracks.stats)
     if figure:
         from facedyn.figures.tracking import plot_tracked_points
 
