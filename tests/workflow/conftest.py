@@ -18,6 +18,16 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
+
+# The jobs of a workflow test run in its temporary folder, where a relative PYTHONPATH (the
+# worktrees' `PYTHONPATH=src`) names no folder: they imported the installed facedyn, not the
+# one under test that the tests and the Snakemake process import. Made absolute once, for
+# every subprocess of these tests.
+if os.environ.get("PYTHONPATH"):
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        str(Path(p).resolve()) for p in os.environ["PYTHONPATH"].split(os.pathsep) if p
+    )
+
 #: Keys that hold wall-clock measurements (legitimately different between runs).
 TIMING_KEYS = frozenset({"seconds", "fit_seconds", "fps_processing", "elapsed", "elapsed_s"})
 
