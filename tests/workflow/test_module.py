@@ -50,7 +50,7 @@ def test_workflow_runs_as_a_module_with_the_outer_config(tmp_path):
     out = _snakemake(tmp_path, "-n", "--cores", "1")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "facedyn_fit" in out.stdout + out.stderr
-    # one real job through the module: the demo clip (a shell rule: sys.executable -m facedyn)
+    # one real job through the module: the demo clip (its adapter, workflow/scripts/demo_clip.py)
     out = _snakemake(tmp_path, "--cores", "1", "data/demo/demo.mp4")
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "data/demo/demo.mp4").stat().st_size > 0

@@ -1,10 +1,9 @@
 # Config validation, the clip table, input functions and wildcard constraints (no rules here).
 # Nothing here imports facedyn: the workflow parses with Snakemake alone (so it works as a
-# Snakemake `module` and with --sdm conda); the rules call the package in their jobs.
+# Snakemake `module` and with --sdm conda); the rules call the package in their jobs, each
+# through its adapter in workflow/scripts/.
 import copy
 import re
-import shlex
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -13,8 +12,6 @@ import pandas as pd
 import yaml
 from snakemake.exceptions import WorkflowError
 
-# The package, through the interpreter Snakemake runs under (no PATH set-up needed).
-FACEDYN = f"{shlex.quote(sys.executable)} -m facedyn"
 # workflow/rules/ as a source (a local folder, or remote when used as a Snakemake module)
 RULES_DIR = workflow.current_basedir
 _VALIDATORS = {}

@@ -4,7 +4,6 @@ rule demo_clip:
         wav="data/demo/demo.wav",
         truth="data/demo/truth.npz",
     params:
-        facedyn=FACEDYN,
         seed=config["demo"]["seed"],
         seconds=config["demo"]["seconds"],
     resources:
@@ -17,6 +16,5 @@ rule demo_clip:
         "benchmarks/demo_clip.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} demo-clip --out data/demo --seed {params.seed} --seconds {params.seconds} "
-        "> {log} 2>&1"
+    script:
+        "../scripts/demo_clip.py"

@@ -142,8 +142,6 @@ rule innovations_figure:
             subcategory="{dataset}",
             labels={"figure": "Fig. 1 innovation densities"},
         ),
-    params:
-        facedyn=FACEDYN,
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -154,8 +152,8 @@ rule innovations_figure:
         "benchmarks/{dataset}/innovations_figure.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} figure innovations --model {input.model} --out {output.figure} > {log} 2>&1"
+    script:
+        "../scripts/innovations_figure.py"
 
 
 rule metrics_summary:

@@ -83,8 +83,6 @@ rule summary_tables:
             subcategory="{dataset}",
             labels={"table": "tracking statistics (tracks.json)"},
         ),
-    params:
-        facedyn=FACEDYN,
     resources:
         mem_mb=lambda wildcards, attempt: 500 * attempt,
         runtime=5,
@@ -95,6 +93,5 @@ rule summary_tables:
         "benchmarks/{dataset}/summary_tables.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} tables --model {input.model} --tracks {input.tracks} "
-        "--out-model {output.model} --out-tracks {output.tracks} > {log} 2>&1"
+    script:
+        "../scripts/summary_tables.py"

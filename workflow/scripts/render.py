@@ -5,33 +5,13 @@ from facedyn.pipeline._common import for_each_clip, run_logged
 from facedyn.pipeline.render import render_test
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
-i = sm.input
-clips = list(
-    zip(
-        i.trajectories,
-        i.tracks,
-        i.videos,
-        i.sounds,
-        sm.output.videos,
-        sm.output.filmstrips,
-        strict=True,
-    )
-)
+i, o = sm.input, sm.output
+# (trajectories, tracks, video, sound, out_video, out_filmstrip): render_test's order
+clips = list(zip(i.trajectories, i.tracks, i.videos, i.sounds, o.videos, o.filmstrips, strict=True))
 
 
 def render_one(clip):
-    trajectories, tracks, video, sound, out_video, out_filmstrip = clip
-    render_test(
-        i.model,
-        trajectories,
-        tracks,
-        video,
-        sound,
-        out_video,
-        out_filmstrip,
-        split=sm.params.split,
-        n_filmstrip=sm.params.n_frames,
-    )
+    render_test(i.model, *clip, split=sm.params.split, n_filmstrip=sm.params.n_frames)
 
 
 run_logged(sm.log[0], for_each_clip, render_one, clips, "render", lambda c: c[4])
