@@ -246,6 +246,50 @@ def two_dataset_run(tmp_path_factory, second_clip) -> tuple[Path, Path, float]:
     return work, config, wall
 
 
+#: Printed as JSON by :func:`workflow_rules`, in a process of its own (Snakemake's API changes
+#: the working directory): every rule's script, shell command, params (the callables as
+#: their repr) and output patterns.
+_RULES_SCRIPT = """
+import json, sys
+from pathlib import Path
+from snakemake.api import SnakemakeApi
+from snakemake.io import strip_wildcard_constraints
+from snakemake.settings.types import ConfigSettings, ResourceSettings
+
+snakefile, work, config = sys.argv[1:]
+with SnakemakeApi() as api:
+    wapi = api.workflow(
+        snakefile=Path(snakefile),
+        workdir=Path(work),
+        config_settings=ConfigSettings(configfiles=[Path(config)]),
+        resource_settings=ResourceSettings(cores=1),
+    )
+    out = {}
+    for rule in wapi._workflow.rules:
+        params = dict(rule.params.items())
+        out[rule.name] = {
+            "script": rule.script,
+            "shell": rule.shellcmd,
+            "params": {k: v if isinstance(v, str) else repr(v) for k, v in params.items()},
+            "output": [strip_wildcard_constraints(str(f)) for f in rule.output],
+        }
+print(json.dumps(out))
+"""
+
+
+def workflow_rules(work: Path, config: Path) -> dict[str, dict]:
+    """{rule: its script, shell command, params and output patterns}, as Snakemake parses the
+    workflow for ``config`` in ``work`` (nothing runs)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _RULES_SCRIPT, str(REPO / "Snakefile"), str(work), str(config)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 @pytest.fixture(scope="session")
 def wf() -> SimpleNamespace:
     """The helpers above, for test modules (a conftest is not importable by name)."""
@@ -258,4 +302,5 @@ def wf() -> SimpleNamespace:
         compare_runs=compare_runs,
         second_demo_clip=second_demo_clip,
         write_two_dataset_config=write_two_dataset_config,
+        workflow_rules=workflow_rules,
     )

@@ -1,4 +1,5 @@
-# Config validation, the clip table, input functions and wildcard constraints (no rules here).
+# Config validation, the clip table, the per-clip file patterns, input functions and wildcard
+# constraints (no rules here).
 # Nothing here imports facedyn: the workflow parses with Snakemake alone (so it works as a
 # Snakemake `module` and with --sdm conda); the rules call the package in their jobs, each
 # through its adapter in workflow/scripts/.
@@ -290,6 +291,12 @@ def setting_without(section, *keys):
     }
 
 
+def dataset_file(pattern, dataset):
+    """The file ``pattern`` (an output of the rules of one dataset, as
+    rules.<name>.output.<key>) of ``dataset``, without the output's flags (report)."""
+    return str(pattern).format(dataset=dataset)
+
+
 def from_sweep(wildcards):
     """True when the dataset's final model takes its settings from the sweep's choice."""
     return bool(ds(wildcards).config["model"]["from_sweep"])
@@ -299,7 +306,7 @@ def sweep_choice(wildcards):
     """The fit's input from the sweep: its chosen.json with ``model.from_sweep``, else none."""
     if not from_sweep(wildcards):
         return {}
-    return {"chosen": f"results/{wildcards.dataset}/sweep/chosen.json"}
+    return {"chosen": dataset_file(rules.sweep_summary.output.chosen, wildcards.dataset)}
 
 
 def sweep_grid_for_fit(wildcards):
@@ -319,12 +326,44 @@ def main_model_summary(wildcards):
     none with ``model.from_sweep`` (that model is fitted from the summary's choice)."""
     if from_sweep(wildcards):
         return {}
-    return {"model": f"results/{wildcards.dataset}/model.json"}
+    return {"model": dataset_file(rules.fit.output.summary, wildcards.dataset)}
 
 
-def clip_tracks(dataset, clip):
-    """Where the tracks of one clip of one dataset go (clip ids are unique only per dataset)."""
-    return f"results/{dataset}/clips/{clip}/tracks.npz"
+#: The files of one clip of a dataset, by pattern. The rules that write them do a batch of
+#: clips per job (one rule per batch, in tracking.smk, identify.smk for the speech figures,
+#: synthesize.smk, render.smk and evaluate.smk), so that their outputs are these patterns
+#: filled in for the batch's clips (clip_files), and the rules that read them fill in the
+#: same patterns. Each is written here once. The rules of one dataset (fit, the summaries,
+#: the sweep) have wildcard patterns, which their readers take as rules.<name>.output.<key>.
+CLIP_FILES = {
+    # tracking.smk, every clip
+    "tracks": "results/{dataset}/clips/{clip}/tracks.npz",
+    "tracks_stats": "results/{dataset}/clips/{clip}/tracks.json",
+    "tracked_points": "results/{dataset}/clips/{clip}/figures/tracked_points.png",
+    # the test clips: identify.smk (speech figures), synthesize.smk, render.smk, evaluate.smk
+    "speech_figure": "results/{dataset}/figures/speech/{clip}.png",
+    "synth": "results/{dataset}/test/{clip}/synth.npz",
+    "side_by_side": "results/{dataset}/test/{clip}/side_by_side.mp4",
+    "filmstrip": "results/{dataset}/test/{clip}/figures/filmstrip.png",
+    "metrics_tsv": "results/{dataset}/test/{clip}/metrics.tsv",
+    "metrics_json": "results/{dataset}/test/{clip}/metrics.json",
+    "evaluation": "results/{dataset}/test/{clip}/evaluation.npz",
+    "units": "results/{dataset}/test/{clip}/units.tsv",
+    "observed": "results/{dataset}/test/{clip}/observed.tsv",
+    "error_field": "results/{dataset}/test/{clip}/figures/error_field.png",
+    "point_error": "results/{dataset}/test/{clip}/figures/point_error.png",
+    "metrics_figure": "results/{dataset}/test/{clip}/figures/metrics.png",
+}
+
+
+def clip_files(key, d, clips):
+    """The ``key`` file of CLIP_FILES of each of ``clips`` of dataset ``d``, in their order."""
+    return [CLIP_FILES[key].format(dataset=d.name, clip=c) for c in clips]
+
+
+def clip_file(key, d, clip):
+    """The ``key`` file of CLIP_FILES of one clip of dataset ``d``."""
+    return CLIP_FILES[key].format(dataset=d.name, clip=clip)
 
 
 def sound_of(dataset, clip):
@@ -337,7 +376,7 @@ def train_speech(wildcards):
     """The training clips' tracks and sounds (what the baselines and the sweep read)."""
     d = ds(wildcards)
     return {
-        "tracks": [clip_tracks(d.name, c) for c in d.train],
+        "tracks": clip_files("tracks", d, d.train),
         "sounds": [sound_of(d.name, c) for c in d.train],
     }
 
@@ -351,25 +390,25 @@ def train_inputs(wildcards):
 def test_inputs(wildcards):
     d = ds(wildcards)
     return {
-        "test_tracks": [clip_tracks(d.name, c) for c in d.test],
+        "test_tracks": clip_files("tracks", d, d.test),
         "test_sounds": [sound_of(d.name, c) for c in d.test],
     }
 
 
 def dataset_tracks_stats(wildcards):
     d = ds(wildcards)
-    return [f"results/{d.name}/clips/{c}/tracks.json" for c in d.clips.index]
+    return clip_files("tracks_stats", d, d.clips.index)
 
 
-def per_test(pattern):
-    """An input function: ``pattern`` for every test clip of the job's dataset."""
-    return lambda wildcards: expand(pattern, dataset=wildcards.dataset, clip=ds(wildcards).test)
+def per_test(key):
+    """An input function: the ``key`` file of CLIP_FILES of every test clip of the dataset."""
+    return lambda wildcards: clip_files(key, ds(wildcards), ds(wildcards).test)
 
 
 def sweep_points(wildcards):
     grid = ds(wildcards).sweep_grid
     return expand(
-        "results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
+        rules.sweep_point.output.metrics,
         zip,
         dataset=[wildcards.dataset] * len(grid),
         features=[p[0] for p in grid],
@@ -380,46 +419,41 @@ def sweep_points(wildcards):
 
 
 def dataset_outputs(d):
-    def for_tests(pattern):
-        return expand(pattern, dataset=d.name, clip=d.test)
+    """The figures, tables and videos of dataset ``d`` that the target ``all`` asks for
+    (the rest is made on the way)."""
+
+    def of(*outputs):
+        return [dataset_file(out, d.name) for out in outputs]
 
     outs = [
-        *expand(
-            "results/{dataset}/clips/{clip}/figures/tracked_points.png",
-            dataset=d.name,
-            clip=d.clips.index,
+        *clip_files("tracked_points", d, d.clips.index),
+        *clip_files("speech_figure", d, d.test),
+        *of(
+            rules.summary_tables.output.model,
+            rules.summary_tables.output.tracks,
+            rules.innovations_figure.output.figure,
+            rules.metrics_summary.output.tsv,
+            rules.metrics_summary.output.claims,
+            rules.evaluation_figures.output.pit,
+            rules.evaluation_figures.output.spectra,
+            rules.evaluation_figures.output.scores,
         ),
-        *for_tests("results/{dataset}/figures/speech/{clip}.png"),
-        f"results/{d.name}/tables/model.html",
-        f"results/{d.name}/tables/tracks.html",
-        f"results/{d.name}/figures/innovations.png",
-        f"results/{d.name}/metrics.tsv",
-        f"results/{d.name}/claims.tsv",
-        f"results/{d.name}/figures/pit.png",
-        f"results/{d.name}/figures/spectra.png",
-        f"results/{d.name}/figures/scores.png",
-        *for_tests("results/{dataset}/test/{clip}/side_by_side.mp4"),
-        *for_tests("results/{dataset}/test/{clip}/figures/filmstrip.png"),
-        *for_tests("results/{dataset}/test/{clip}/figures/error_field.png"),
-        *for_tests("results/{dataset}/test/{clip}/figures/point_error.png"),
-        *for_tests("results/{dataset}/test/{clip}/figures/metrics.png"),
+        *clip_files("side_by_side", d, d.test),
+        *clip_files("filmstrip", d, d.test),
+        *clip_files("error_field", d, d.test),
+        *clip_files("point_error", d, d.test),
+        *clip_files("metrics_figure", d, d.test),
     ]
     if d.sweep_grid:
-        outs += [
-            f"results/{d.name}/sweep/summary.tsv",
-            f"results/{d.name}/sweep/heatmap.png",
-            f"results/{d.name}/sweep/chosen.json",
-        ]
+        outs += of(
+            rules.sweep_summary.output.tsv,
+            rules.sweep_summary.output.heatmap,
+            rules.sweep_summary.output.chosen,
+        )
     return outs
 
 
-SUMMARY_OUTPUTS = [
-    "results/summary/metrics.tsv",
-    "results/summary/metrics.html",
-    "results/summary/methods.png",
-]
-
-
 def all_outputs():
+    """Every dataset's outputs, and with ``datasets:`` the summary across them."""
     outs = [o for d in DATASETS.values() for o in dataset_outputs(d)]
-    return outs + (SUMMARY_OUTPUTS if MULTI else [])
+    return outs + ([str(o) for o in rules.datasets_summary.output] if MULTI else [])

@@ -35,17 +35,17 @@ for d in DATASETS.values():
             name:
                 batch_rule("evaluate", d, b)
             input:
-                train_tracks=[clip_tracks(d.name, c) for c in d.train],
-                model=f"results/{d.name}/model.npz",
-                baselines=f"results/{d.name}/baselines.npz",
-                test_tracks=[clip_tracks(d.name, c) for c in batch],
+                train_tracks=clip_files("tracks", d, d.train),
+                model=dataset_file(rules.fit.output.model, d.name),
+                baselines=dataset_file(rules.baselines.output.baselines, d.name),
+                test_tracks=clip_files("tracks", d, batch),
                 test_sounds=[sound_of(d.name, c) for c in batch],
                 videos=[d.clips.loc[c, "video"] for c in batch],
                 truths=[t for t in (d.clips.loc[c, "truth"] for c in batch) if t],
             output:
                 tsv=[
                     report(
-                        f"results/{d.name}/test/{c}/metrics.tsv",
+                        clip_file("metrics_tsv", d, c),
                         caption="../report/metrics.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -53,10 +53,10 @@ for d in DATASETS.values():
                     )
                     for c in batch
                 ],
-                json=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
-                npz=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
-                units=[f"results/{d.name}/test/{c}/units.tsv" for c in batch],
-                observed=[f"results/{d.name}/test/{c}/observed.tsv" for c in batch],
+                json=clip_files("metrics_json", d, batch),
+                npz=clip_files("evaluation", d, batch),
+                units=clip_files("units", d, batch),
+                observed=clip_files("observed", d, batch),
             params:
                 truths=[d.clips.loc[c, "truth"] or None for c in batch],
                 split=d.config["split"],
@@ -80,14 +80,14 @@ for d in DATASETS.values():
             name:
                 batch_rule("error_figures", d, b)
             input:
-                evaluations=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
-                metrics=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
-                tsv=[f"results/{d.name}/test/{c}/metrics.tsv" for c in batch],
+                evaluations=clip_files("evaluation", d, batch),
+                metrics=clip_files("metrics_json", d, batch),
+                tsv=clip_files("metrics_tsv", d, batch),
                 videos=[d.clips.loc[c, "video"] for c in batch],
             output:
                 field=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/error_field.png",
+                        clip_file("error_field", d, c),
                         caption="../report/error_field.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -97,7 +97,7 @@ for d in DATASETS.values():
                 ],
                 trace=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/point_error.png",
+                        clip_file("point_error", d, c),
                         caption="../report/point_error.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -107,7 +107,7 @@ for d in DATASETS.values():
                 ],
                 bars=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/metrics.png",
+                        clip_file("metrics_figure", d, c),
                         caption="../report/metrics_bars.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -158,9 +158,9 @@ rule innovations_figure:
 
 rule metrics_summary:
     input:
-        tables=per_test("results/{dataset}/test/{clip}/metrics.tsv"),
-        units=per_test("results/{dataset}/test/{clip}/units.tsv"),
-        observed=per_test("results/{dataset}/test/{clip}/observed.tsv"),
+        tables=per_test("metrics_tsv"),
+        units=per_test("units"),
+        observed=per_test("observed"),
         model=rules.fit.output.summary,
     output:
         tsv=report(
@@ -209,7 +209,7 @@ rule metrics_summary:
 
 rule evaluation_figures:
     input:
-        evaluations=per_test("results/{dataset}/test/{clip}/evaluation.npz"),
+        evaluations=per_test("evaluation"),
         tsv=rules.metrics_summary.output.tsv,
     output:
         pit=report(
@@ -250,7 +250,7 @@ rule evaluation_figures:
 # Only with a `datasets:` list (all_outputs asks for it): the methods across the datasets.
 rule datasets_summary:
     input:
-        tables=expand("results/{dataset}/metrics.tsv", dataset=list(DATASETS)),
+        tables=[dataset_file(rules.metrics_summary.output.tsv, name) for name in DATASETS],
     output:
         tsv=report(
             "results/summary/metrics.tsv",

@@ -33,13 +33,13 @@ for d in DATASETS.values():
             name:
                 batch_rule("speech_figure", d, b)
             input:
-                model=f"results/{d.name}/model.npz",
-                tracks=[clip_tracks(d.name, c) for c in batch],
+                model=dataset_file(rules.fit.output.model, d.name),
+                tracks=clip_files("tracks", d, batch),
                 sounds=[sound_of(d.name, c) for c in batch],
             output:
                 figures=[
                     report(
-                        f"results/{d.name}/figures/speech/{c}.png",
+                        clip_file("speech_figure", d, c),
                         caption="../report/speech.rst",
                         category="2. Speech input",
                         subcategory=f"{d.name}: {c}",

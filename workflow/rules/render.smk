@@ -6,15 +6,15 @@ for d in DATASETS.values():
             name:
                 batch_rule("render", d, b)
             input:
-                model=f"results/{d.name}/model.npz",
-                trajectories=[f"results/{d.name}/test/{c}/synth.npz" for c in batch],
-                tracks=[clip_tracks(d.name, c) for c in batch],
+                model=dataset_file(rules.fit.output.model, d.name),
+                trajectories=clip_files("synth", d, batch),
+                tracks=clip_files("tracks", d, batch),
                 videos=[d.clips.loc[c, "video"] for c in batch],
                 sounds=[sound_of(d.name, c) for c in batch],
             output:
                 videos=[
                     report(
-                        f"results/{d.name}/test/{c}/side_by_side.mp4",
+                        clip_file("side_by_side", d, c),
                         caption="../report/side_by_side.rst",
                         category="4. Synthesis",
                         subcategory=f"{d.name}: {c}",
@@ -24,7 +24,7 @@ for d in DATASETS.values():
                 ],
                 filmstrips=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/filmstrip.png",
+                        clip_file("filmstrip", d, c),
                         caption="../report/filmstrip.rst",
                         category="4. Synthesis",
                         subcategory=f"{d.name}: {c}",

@@ -6,11 +6,11 @@ for d in DATASETS.values():
             name:
                 batch_rule("synthesize", d, b)
             input:
-                model=f"results/{d.name}/model.npz",
-                tracks=[clip_tracks(d.name, c) for c in batch],
+                model=dataset_file(rules.fit.output.model, d.name),
+                tracks=clip_files("tracks", d, batch),
                 sounds=[sound_of(d.name, c) for c in batch],
             output:
-                trajectories=[f"results/{d.name}/test/{c}/synth.npz" for c in batch],
+                trajectories=clip_files("synth", d, batch),
             params:
                 split=d.config["split"],
                 synthesis=d.config["synthesis"],

@@ -1,7 +1,7 @@
 # Tracking, one job per batch of clips (config jobs.track_clips): the dataset's reference clip
 # (the first row of its clip table) alone first, then the other clips in batches, each reusing
-# the reference's point set (registration across clips). Outputs stay per clip:
-# results/{dataset}/clips/{clip}/tracks.npz, tracks.json and figures/tracked_points.png.
+# the reference's point set (registration across clips). Outputs stay per clip (CLIP_FILES
+# tracks, tracks_stats and tracked_points in common.smk).
 for d in DATASETS.values():
     for b, batch in enumerate(d.track_batches):
 
@@ -10,13 +10,13 @@ for d in DATASETS.values():
                 batch_rule("track", d, b)
             input:
                 videos=[d.clips.loc[c, "video"] for c in batch],
-                reference=[] if b == 0 else clip_tracks(d.name, d.reference),
+                reference=[] if b == 0 else clip_file("tracks", d, d.reference),
             output:
-                tracks=[clip_tracks(d.name, c) for c in batch],
-                stats=[f"results/{d.name}/clips/{c}/tracks.json" for c in batch],
+                tracks=clip_files("tracks", d, batch),
+                stats=clip_files("tracks_stats", d, batch),
                 figures=[
                     report(
-                        f"results/{d.name}/clips/{c}/figures/tracked_points.png",
+                        clip_file("tracked_points", d, c),
                         caption="../report/tracked_points.rst",
                         category="1. Tracking",
                         subcategory=f"{d.name}: {c}",
