@@ -247,11 +247,12 @@ def two_dataset_run(tmp_path_factory, second_clip) -> tuple[Path, Path, float]:
 
 
 #: Printed as JSON by :func:`workflow_rules`, in a process of its own (Snakemake's API changes
-#: the working directory): every rule's script, shell command, params (the callables as
-#: their repr) and output patterns.
+#: the working directory): every rule's script, shell command, params (the callables but
+#: ``code`` as their repr) and output patterns.
 _RULES_SCRIPT = """
 import json, sys
 from pathlib import Path
+from types import SimpleNamespace
 from snakemake.api import SnakemakeApi
 from snakemake.io import strip_wildcard_constraints
 from snakemake.settings.types import ConfigSettings, ResourceSettings
@@ -267,6 +268,8 @@ with SnakemakeApi() as api:
     out = {}
     for rule in wapi._workflow.rules:
         params = dict(rule.params.items())
+        if callable(params.get("code")):  # common.smk's package_code reads no wildcard
+            params["code"] = params["code"](SimpleNamespace())
         out[rule.name] = {
             "script": rule.script,
             "shell": rule.shellcmd,

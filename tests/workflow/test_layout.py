@@ -1,6 +1,6 @@
 """The workflow says each thing once: the command line's layout (facedyn.pipeline.outputs) is
 the rules' outputs, wildcards are constrained in common.smk alone, and every rule calls the
-package the same way, through a script adapter."""
+package the same way, through a script adapter whose params carry the code it runs."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def test_wildcards_are_constrained_once_in_common_smk():
         assert not re.search(r"\{\w+,[^}]*\}", text), smk.name
 
 
-def test_every_rule_calls_the_package_through_an_adapter(rules):
+def test_every_rule_calls_the_package_through_an_adapter_with_its_code(rules):
     for name, rule in rules.items():
         if name == "all":
             continue
@@ -68,6 +68,13 @@ def test_every_rule_calls_the_package_through_an_adapter(rules):
         text = adapter.read_text()
         assert len(text.splitlines()) <= 30, adapter
         assert re.search(r"run_logged\(\s*sm\.log\[0\],", text), adapter
+        # params: code=package_code(<this adapter>), which hashes the modules it imports
+        code = rule["params"].get("code", "")
+        assert re.fullmatch(rf"{script.name} and \d+ facedyn modules: [0-9a-f]{{16}}", code), (
+            name,
+            code,
+        )
+        assert int(code.split(" and ")[1].split()[0]) > 1, code
 
 
 def test_listing_names_what_a_person_opens(tmp_path, monkeypatch):

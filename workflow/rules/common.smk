@@ -1,9 +1,10 @@
-# Config validation, the clip table, the per-clip file patterns, input functions and wildcard
-# constraints (no rules here).
+# Config validation, the clip table, the per-clip file patterns, input functions, wildcard
+# constraints and the hash of the package code each rule runs (no rules here).
 # Nothing here imports facedyn: the workflow parses with Snakemake alone (so it works as a
 # Snakemake `module` and with --sdm conda); the rules call the package in their jobs, each
 # through its adapter in workflow/scripts/.
 import copy
+import importlib.util
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -12,6 +13,7 @@ import jsonschema
 import pandas as pd
 import yaml
 from snakemake.exceptions import WorkflowError
+from snakemake.logging import logger
 
 # workflow/rules/ as a source (a local folder, or remote when used as a Snakemake module)
 RULES_DIR = workflow.current_basedir
@@ -457,3 +459,56 @@ def all_outputs():
     """Every dataset's outputs, and with ``datasets:`` the summary across them."""
     outs = [o for d in DATASETS.values() for o in dataset_outputs(d)]
     return outs + ([str(o) for o in rules.datasets_summary.output] if MULTI else [])
+
+
+# ----------------------------------------------------------- the package code a job runs
+# Every rule calling facedyn has the param code=package_code("<its adapter>.py"), so that a
+# changed module reruns the jobs that can import it (package_code.smk says how).
+include: "package_code.smk"
+
+
+_PACKAGE = {}  # read_package of the package the jobs import, once per parse
+_CODE = {}  # package_code's string, by adapter
+
+
+def package_dir():
+    """The facedyn folder the jobs import: the one Snakemake's interpreter finds (installed,
+    editable or on PYTHONPATH; found, not imported), else the src/facedyn of the repository
+    that holds the workflow (the one the rules' conda environment installs), else None."""
+    try:
+        spec = importlib.util.find_spec("facedyn")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    if RULES_DIR.is_local:
+        local = Path(RULES_DIR.get_path_or_uri(secret_free=True)).parents[1] / "src" / "facedyn"
+        if (local / "__init__.py").is_file():
+            return local
+    return None
+
+
+def package_sources():
+    """read_package of the package the jobs import, once per parse; None without one."""
+    if "sources" not in _PACKAGE:
+        root = package_dir()
+        if root is None:
+            logger.warning(
+                "facedyn: the package was found neither by this Python nor beside the "
+                "workflow (src/facedyn); a change in it will not rerun the jobs that run it."
+            )
+        _PACKAGE["sources"] = None if root is None else read_package(root)
+    return _PACKAGE["sources"]
+
+
+def package_code(script):
+    """A params function: code_hash of the adapter workflow/scripts/``script``, worked out
+    once per parse, when the first job of one of its rules is planned."""
+
+    def code(wildcards):
+        if script not in _CODE:
+            with workflow.sourcecache.open(RULES_DIR.join(f"../scripts/{script}")) as fh:
+                _CODE[script] = code_hash(script, fh.read(), package_sources())
+        return _CODE[script]
+
+    return code

@@ -6,6 +6,7 @@ rule demo_clip:
     params:
         seed=config["demo"]["seed"],
         seconds=config["demo"]["seconds"],
+        code=package_code("demo_clip.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

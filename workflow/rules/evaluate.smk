@@ -14,6 +14,7 @@ rule baselines:
     params:
         split=setting("split"),
         evaluate=setting("evaluate"),
+        code=package_code("baselines.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
@@ -63,6 +64,7 @@ for d in DATASETS.values():
                 evaluate=d.config["evaluate"],
                 seed=d.config["synthesis"]["seed"],
                 calibrated=d.config["synthesis"]["calibrated"],
+                code=package_code("evaluate.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 3000 * attempt,
                 runtime=60,
@@ -117,6 +119,7 @@ for d in DATASETS.values():
                 ],
             params:
                 point=d.config["evaluate"]["point"],
+                code=package_code("error_figures.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
@@ -142,6 +145,8 @@ rule innovations_figure:
             subcategory="{dataset}",
             labels={"figure": "Fig. 1 innovation densities"},
         ),
+    params:
+        code=package_code("innovations_figure.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -193,6 +198,7 @@ rule metrics_summary:
         ),
     params:
         evaluate=setting("evaluate"),
+        code=package_code("metrics_summary.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -233,6 +239,8 @@ rule evaluation_figures:
             subcategory="{dataset}",
             labels={"figure": "differences from the paper's model"},
         ),
+    params:
+        code=package_code("evaluation_figures.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -272,6 +280,7 @@ rule datasets_summary:
         ),
     params:
         names=list(DATASETS),
+        code=package_code("datasets_summary.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

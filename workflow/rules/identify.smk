@@ -10,6 +10,7 @@ rule fit:
         model=setting_without("model", "from_sweep"),
         split=setting("split"),
         sweep=sweep_grid_for_fit,
+        code=package_code("fit.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 4000 * attempt,
         runtime=60,
@@ -50,6 +51,7 @@ for d in DATASETS.values():
             params:
                 split=d.config["split"],
                 roles=["train" if c in d.train else "test" for c in batch],
+                code=package_code("speech_figure.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
@@ -83,6 +85,8 @@ rule summary_tables:
             subcategory="{dataset}",
             labels={"table": "tracking statistics (tracks.json)"},
         ),
+    params:
+        code=package_code("summary_tables.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 500 * attempt,
         runtime=5,

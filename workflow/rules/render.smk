@@ -35,6 +35,7 @@ for d in DATASETS.values():
             params:
                 split=d.config["split"],
                 n_frames=d.config["evaluate"]["filmstrip_frames"],
+                code=package_code("render.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 2000 * attempt,
                 runtime=60,

@@ -18,6 +18,7 @@ rule sweep_point:
         samples=setting("sweep", "samples"),
         seed=setting("synthesis", "seed"),
         validation_fraction=setting("sweep", "validation_fraction"),
+        code=package_code("sweep_point.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1500 * attempt,
         runtime=20,
@@ -60,6 +61,7 @@ rule sweep_summary:
         ),
     params:
         criteria=sweep_criteria,
+        code=package_code("sweep_summary.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

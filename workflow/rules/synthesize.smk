@@ -14,6 +14,7 @@ for d in DATASETS.values():
             params:
                 split=d.config["split"],
                 synthesis=d.config["synthesis"],
+                code=package_code("synthesize.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,

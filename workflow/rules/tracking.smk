@@ -26,6 +26,7 @@ for d in DATASETS.values():
                 ],
             params:
                 tracking=d.config["tracking"],
+                code=package_code("track.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=60,
