@@ -1,10 +1,18 @@
 """README tables from a workflow run: every method against the paper's model, the claims.
 
 Reads ``results/{dataset}/metrics.tsv`` (the paired-bootstrap comparisons),
-``results/{dataset}/claims.tsv``, ``results/{dataset}/baselines.json``, ``model.json`` and,
-when the sweep ran, ``sweep/chosen.json``, and prints Markdown.
+``results/{dataset}/claims.tsv``, ``results/{dataset}/baselines.json``, ``model.json``, the
+test clips' ``metrics.json`` (the samples drawn) and, when the sweep ran,
+``sweep/chosen.json``, and prints Markdown.
 
     .venv/bin/python bench/eval_tables.py --dataset grid_s1
+
+The demo table of README.md (section "The demo clip (`make demo`)", checked against a fresh
+clone's ``make demo`` by tests/workflow/test_readme.py) is ``--readme``; after ``make demo``,
+
+    .venv/bin/python bench/eval_tables.py --dataset demo_half --update-readme README.md
+
+writes it into the README.
 """
 
 from __future__ import annotations
@@ -12,9 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 from pathlib import Path
 
 import pandas as pd
+
+from facedyn.pipeline.outputs import CLIP_METRICS, DATASET_DIR, under_dataset
 
 #: Table columns: (metric, header); every cell is "value [95 % interval]".
 COLUMNS = (
@@ -48,6 +59,31 @@ ROWS = (
 )
 
 
+#: The README's demo table: its columns and its rows, with the names it gives them.
+README_COLUMNS = (
+    "rmse_px",
+    "energy_score",
+    "coverage_90",
+    "aperture_corr",
+    "lsd_velocity_db",
+    "kurtosis_gap",
+)
+README_ROWS = (
+    ("mean_shape", "mean shape"),
+    ("nearest_neighbour", "nearest neighbour"),
+    ("lagged_ridge", "lagged ridge"),
+    ("arx", "ARX"),
+    ("arx_sampled", "ARX, sampled"),
+    ("deterministic", "**decoupled, deterministic part E[y\\|u]**"),
+    ("gaussian", "decoupled, Gaussian innovations"),
+    ("full", "**decoupled, full (the paper)**"),
+)
+#: The README section that holds the demo table (its first table of methods).
+README_SECTION = "### The demo clip (`make demo`)"
+#: How that table starts.
+README_HEADER = "| method | samples |"
+
+
 def _f(v: float) -> str:
     if v is None or not math.isfinite(v):
         return "n/a"
@@ -66,12 +102,84 @@ def cell(r: pd.Series) -> str:
     return text
 
 
+def samples_drawn(root: Path) -> int:
+    """The motions each sampled method drew per test clip (``meta.samples`` of the test
+    clips' metrics.json: the config's ``evaluate.samples``)."""
+    files = sorted(root.glob(under_dataset(CLIP_METRICS, clip="*")))
+    drawn = {json.loads(p.read_text())["meta"]["samples"] for p in files}
+    if len(drawn) != 1:
+        raise SystemExit(
+            f"{root}: the test clips' metrics.json give {sorted(drawn) or 'no'} sample counts; "
+            "run the workflow to the end (one config) first."
+        )
+    return drawn.pop()
+
+
+def method_table(
+    t: pd.DataFrame, rows: list[tuple[str, str]], columns: list[str], samples: int
+) -> list[str]:
+    """Markdown lines: one row per (method, name) of ``rows`` that ``t`` holds, one column
+    per metric of ``columns`` ("value [95 % interval] mark")."""
+    headers = dict(COLUMNS)
+    lines = [
+        "| method | samples | " + " | ".join(headers[c] for c in columns) + " |",
+        "|---|---|" + "---|" * len(columns),
+    ]
+    for method, name in rows:
+        sub = t[t["method"] == method].set_index("metric")
+        if sub.empty:
+            continue
+        n = samples if method in ("full", "gaussian") or method.endswith("_sampled") else 1
+        lines.append(f"| {name} | {n} | " + " | ".join(cell(sub.loc[c]) for c in columns) + " |")
+    return lines
+
+
+def readme_table(root: Path) -> str:
+    """The README's demo table from the run in ``root`` (results/{dataset})."""
+    t = pd.read_csv(root / "metrics.tsv", sep="\t")
+    return "\n".join(method_table(t, list(README_ROWS), list(README_COLUMNS), samples_drawn(root)))
+
+
+def readme_span(text: str) -> tuple[int, int]:
+    """Where the demo table is in the README's ``text`` (start and end offsets, the end
+    after its last line's newline)."""
+    section = text.find(README_SECTION + "\n")
+    if section < 0:
+        raise SystemExit(f"README: no section {README_SECTION!r}")
+    body = section + len(README_SECTION)
+    following = re.compile(r"^#{1,6} ", re.M).search(text, body)
+    start = text.find("\n" + README_HEADER, body, following.start() if following else len(text))
+    if start < 0:
+        raise SystemExit(f"README: no table starting {README_HEADER!r} under {README_SECTION!r}")
+    start += 1
+    end = start
+    while text.startswith("|", end):
+        end = text.find("\n", end) + 1 or len(text)
+    return start, end
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", required=True)
-    p.add_argument("--results", type=Path, default=Path("results"))
+    p.add_argument("--results", type=Path, default=Path(DATASET_DIR).parent)
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--readme", action="store_true", help="print only the README's demo table")
+    what.add_argument(
+        "--update-readme", type=Path, metavar="README", help="write the demo table into README"
+    )
     args = p.parse_args()
     root = args.results / args.dataset
+    if args.readme:
+        print(readme_table(root))
+        return
+    if args.update_readme:
+        text = args.update_readme.read_text()
+        start, end = readme_span(text)
+        new = text[:start] + readme_table(root) + "\n" + text[end:]
+        args.update_readme.write_text(new)
+        same = "unchanged" if new == text else "rewritten"
+        print(f"{args.update_readme}: the demo table {same} from {root}/metrics.tsv")
+        return
     t = pd.read_csv(root / "metrics.tsv", sep="\t")
     model = json.loads((root / "model.json").read_text())
     units = int(t[(t["method"] == "full") & (t["metric"] == "rmse_px")]["units"].iloc[0])
@@ -83,16 +191,8 @@ def main() -> None:
         f"{model.get('n_train_frames')} training frames.\n"
     )
     cols = [c for c, _ in COLUMNS if (t["metric"] == c).any()]
-    print("| method | samples | " + " | ".join(h for c, h in COLUMNS if c in cols) + " |")
-    print("|---|---|" + "---|" * len(cols))
-    samples = {"full": 20, "gaussian": 20}
-    for m in ROWS:
-        sub = t[t["method"] == m].set_index("metric")
-        if sub.empty:
-            continue
-        n = samples.get(m, 20 if m.endswith("_sampled") else 1)
-        name = f"**{m}**" if m in ("deterministic", "full") else m
-        print(f"| {name} | {n} | " + " | ".join(cell(sub.loc[c]) for c in cols) + " |")
+    rows = [(m, f"**{m}**" if m in ("deterministic", "full") else m) for m in ROWS]
+    print("\n".join(method_table(t, rows, cols, samples_drawn(root))))
     print(
         "\nMean over units [95 % paired-bootstrap interval]; against `full`: ▲ full better, "
         "▼ full worse, = tie (the interval of the difference contains 0)."

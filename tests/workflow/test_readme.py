@@ -3,16 +3,18 @@
 The worktree is cloned into a temporary folder (with its uncommitted changes laid over), and
 each command is run there, in the README's order, through ``bash`` with the machine's plain
 environment: no virtualenv on PATH. Where a run would be long, the clone gets a tiny config or
-the environment points a documented make variable at one (``CONFIG=`` for ``make demo``,
-``PYTEST_ARGS=`` for ``make test``, ``GRID_URL=`` for ``make grid``, which then downloads from a
-server on 127.0.0.1 serving archives made here from ../shared's GRID files); the command line
-itself is the README's. The files a user would bring (``take1.mp4`` ...) are made from the
-demo clip.
+the environment points a documented make variable at one (``PYTEST_ARGS=`` for ``make test``,
+``GRID_URL=`` for ``make grid``, which then downloads from a server on 127.0.0.1 serving
+archives made here from ../shared's GRID files); the command line itself is the README's.
+``make demo`` runs as it is, on config/config.yaml: the README's demo table is what it gives
+(bench/eval_tables.py --readme). The files a user would bring (``take1.mp4`` ...) are made from
+the demo clip.
 """
 
 from __future__ import annotations
 
 import http.server
+import importlib.util
 import os
 import re
 import shutil
@@ -69,16 +71,6 @@ def _fresh_clone(dest: Path) -> Path:
         elif dst.exists():  # deleted in the worktree, not yet committed
             dst.unlink()
     return dest
-
-
-def _tiny_demo(clone: Path) -> None:
-    cfg = yaml.safe_load((clone / "config/config.yaml").read_text())
-    cfg["demo"]["seconds"] = 4
-    cfg["tracking"].update(max_points=60, min_points=20)
-    cfg["synthesis"]["samples"] = 2
-    cfg["evaluate"].update(sippy=False, filmstrip_frames=3)
-    cfg["sweep"] = {"n_det": [1], "n_stoch": [1], "u_dim": [2], "samples": 2}
-    (clone / "tiny.yaml").write_text(yaml.safe_dump(cfg))
 
 
 def _own_clips(clone: Path) -> None:
@@ -156,7 +148,6 @@ def clone(tmp_path_factory):
     venv_bin = str(REPO / ".venv" / "bin")
     env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if p != venv_bin)
     env["OMP_NUM_THREADS"] = "1"
-    _tiny_demo(work)
     state = SimpleNamespace(
         path=work, tmp=tmp, env=env, ran=[], not_run=[], failed=None, server=None
     )
@@ -177,9 +168,7 @@ def test_readme_command_runs_on_a_fresh_clone(clone, cmd):
         pytest.skip(
             "needs a SLURM cluster (tests/workflow/test_slurm_datasets.py runs the profile)"
         )
-    if cmd == "make demo":
-        extra["CONFIG"] = "tiny.yaml"
-    elif cmd == "make test":
+    if cmd == "make test":
         extra["PYTEST_ARGS"] = "tests/test_defaults.py -q"
     elif cmd.endswith("--configfile my.yaml --cores 2"):
         _own_clips(clone.path)
@@ -207,6 +196,32 @@ def test_readme_command_runs_on_a_fresh_clone(clone, cmd):
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     clone.failed = None
     clone.ran.append(cmd)
+
+
+def test_readme_demo_table_is_what_make_demo_gives(clone):
+    """The README's demo table, as bench/eval_tables.py makes it from the clone's make demo."""
+    if "make demo" not in clone.ran:
+        pytest.fail("make demo did not run on the fresh clone")
+    dataset = yaml.safe_load((clone.path / "config/config.yaml").read_text())["dataset"]
+    proc = subprocess.run(
+        [".venv/bin/python", "bench/eval_tables.py", "--dataset", dataset, "--readme"],
+        cwd=clone.path,
+        env=clone.env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    spec = importlib.util.spec_from_file_location("eval_tables", REPO / "bench/eval_tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    text = (clone.path / "README.md").read_text()
+    start, end = tables.readme_span(text)
+    assert text[start:end] == proc.stdout, (
+        "README.md's demo table is not what make demo gives; after `make demo`, run "
+        f"`.venv/bin/python bench/eval_tables.py --dataset {dataset} --update-readme README.md`"
+        f" (and check the text around it). make demo gives:\n{proc.stdout}"
+    )
 
 
 def test_readme_commands_made_what_the_readme_says(clone):

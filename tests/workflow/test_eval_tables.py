@@ -1,0 +1,116 @@
+"""bench/eval_tables.py makes the README's demo table from a run's results: its rows, columns
+and cells from metrics.tsv, its sample counts from the test clips' metrics.json, and where it
+sits in README.md (tests/workflow/test_readme.py compares it with a fresh clone's make demo)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import REPO
+
+from facedyn.pipeline import outputs as layout
+
+SCRIPT = REPO / "bench" / "eval_tables.py"
+COLUMNS = ["method", "metric", "value", "value_low", "value_high", "reading"]
+
+
+@pytest.fixture(scope="module")
+def tables():
+    spec = importlib.util.spec_from_file_location("eval_tables", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _results(root: Path, samples: int = 7, clips=("a", "b")) -> Path:
+    """results/ of a run of dataset ``demo``: a metrics.tsv of every README row and metric
+    (value 1 + row/10 + column/100, interval +-0.5, full's reading empty), a method the
+    README leaves out, one metric undefined, and each test clip's metrics.json."""
+    d = root / layout.DATASET_DIR.format(dataset="demo")
+    d.mkdir(parents=True)
+    lines = ["\t".join(COLUMNS)]
+    methods = ["truth", "lagged_ridge_sampled", *(m for m, _ in _ROWS)]
+    for i, method in enumerate(methods):
+        for j, metric in enumerate(_METRICS):
+            value = 1 + i / 10 + j / 100
+            reading = "" if method == "full" else ("tie", "reference better")[i % 2]
+            if method == "mean_shape" and metric == "lsd_velocity_db":
+                value = float("nan")
+            lines.append(f"{method}\t{metric}\t{value}\t{value - 0.5}\t{value + 0.5}\t{reading}")
+    (d / "metrics.tsv").write_text("\n".join(lines) + "\n")
+    for clip in clips:
+        path = root / layout.CLIP_METRICS.format(dataset="demo", clip=clip)
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps({"meta": {"samples": samples}, "table": []}))
+    return d
+
+
+_ROWS = [("mean_shape", ""), ("nearest_neighbour", ""), ("lagged_ridge", ""), ("arx", "")]
+_ROWS += [("arx_sampled", ""), ("deterministic", ""), ("gaussian", ""), ("full", "")]
+_METRICS = ["rmse_px", "energy_score", "coverage_90", "aperture_corr", "lsd_velocity_db"]
+_METRICS += ["kurtosis_gap", "variogram_score"]
+
+
+def test_readme_table_rows_columns_cells_and_samples(tables, tmp_path):
+    lines = tables.readme_table(_results(tmp_path)).splitlines()
+    assert lines[0] == (
+        "| method | samples | RMSE (px) | energy score | 90 % coverage | aperture corr. "
+        "| LSD velocity (dB) | kurtosis gap |"
+    )
+    assert lines[1] == "|---|---|---|---|---|---|---|---|"
+    names = [line.split(" | ")[0][2:] for line in lines[2:]]
+    assert names == [name for _, name in tables.README_ROWS]
+    assert [line.split(" | ")[1] for line in lines[2:]] == ["1", "1", "1", "1", "7", "1", "7", "7"]
+    # mean_shape is the README's first row and the file's third method (row 2: a tie)
+    assert lines[2].split(" | ")[2:] == [
+        "1.2 [0.7, 1.7] =",
+        "1.21 [0.71, 1.71] =",
+        "1.22 [0.72, 1.72] =",
+        "1.23 [0.73, 1.73] =",
+        "undefined",
+        "1.25 [0.75, 1.75] = |",
+    ]
+    assert lines[3].split(" | ")[2] == "1.3 [0.8, 1.8] ▲"  # nearest_neighbour: full better
+    assert lines[-1].split(" | ")[2] == "1.9 [1.4, 2.4]"  # full: no mark against itself
+
+
+def test_sample_counts_must_agree_over_the_test_clips(tables, tmp_path):
+    d = _results(tmp_path, clips=("a",))
+    other = tmp_path / layout.CLIP_METRICS.format(dataset="demo", clip="b")
+    other.parent.mkdir(parents=True)
+    other.write_text(json.dumps({"meta": {"samples": 3}}))
+    with pytest.raises(SystemExit, match=r"\[3, 7\] sample counts"):
+        tables.samples_drawn(d)
+
+
+def test_the_readme_table_is_found_where_the_readme_has_it(tables):
+    text = (REPO / "README.md").read_text()
+    start, end = tables.readme_span(text)
+    table = text[start:end].splitlines()
+    assert table[0].startswith(tables.README_HEADER)
+    assert len(table) == 2 + len(tables.README_ROWS)
+    assert all(line.startswith("|") for line in table)
+    assert text.rfind("\n### ", 0, start) + 1 == text.rfind(tables.README_SECTION, 0, start)
+    assert not text[end:].startswith("|")
+
+
+def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
+    _results(tmp_path)
+    readme = tmp_path / "README.md"
+    before = (REPO / "README.md").read_text()
+    readme.write_text(before)
+    cmd = [sys.executable, str(SCRIPT), "--dataset", "demo", "--results", str(tmp_path / "results")]
+    printed = subprocess.run([*cmd, "--readme"], capture_output=True, text=True, check=True)
+    subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, check=True)
+    after = readme.read_text()
+    start, end = tables.readme_span(after)
+    assert after[start:end] == printed.stdout
+    old_start, old_end = tables.readme_span(before)
+    assert after[:start] == before[:old_start] and after[end:] == before[old_end:]
+    again = subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, text=True)
+    assert "the demo table unchanged" in again.stdout and readme.read_text() == after
