@@ -14,6 +14,7 @@ rule baselines:
     params:
         split=setting("split"),
         evaluate=setting("evaluate"),
+        code=package_code("baselines.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
@@ -35,17 +36,17 @@ for d in DATASETS.values():
             name:
                 batch_rule("evaluate", d, b)
             input:
-                train_tracks=[clip_tracks(d.name, c) for c in d.train],
-                model=f"results/{d.name}/model.npz",
-                baselines=f"results/{d.name}/baselines.npz",
-                test_tracks=[clip_tracks(d.name, c) for c in batch],
+                train_tracks=clip_files("tracks", d, d.train),
+                model=dataset_file(rules.fit.output.model, d.name),
+                baselines=dataset_file(rules.baselines.output.baselines, d.name),
+                test_tracks=clip_files("tracks", d, batch),
                 test_sounds=[sound_of(d.name, c) for c in batch],
                 videos=[d.clips.loc[c, "video"] for c in batch],
                 truths=[t for t in (d.clips.loc[c, "truth"] for c in batch) if t],
             output:
                 tsv=[
                     report(
-                        f"results/{d.name}/test/{c}/metrics.tsv",
+                        clip_file("metrics_tsv", d, c),
                         caption="../report/metrics.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -53,16 +54,17 @@ for d in DATASETS.values():
                     )
                     for c in batch
                 ],
-                json=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
-                npz=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
-                units=[f"results/{d.name}/test/{c}/units.tsv" for c in batch],
-                observed=[f"results/{d.name}/test/{c}/observed.tsv" for c in batch],
+                json=clip_files("metrics_json", d, batch),
+                npz=clip_files("evaluation", d, batch),
+                units=clip_files("units", d, batch),
+                observed=clip_files("observed", d, batch),
             params:
                 truths=[d.clips.loc[c, "truth"] or None for c in batch],
                 split=d.config["split"],
                 evaluate=d.config["evaluate"],
                 seed=d.config["synthesis"]["seed"],
                 calibrated=d.config["synthesis"]["calibrated"],
+                code=package_code("evaluate.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 3000 * attempt,
                 runtime=60,
@@ -80,14 +82,14 @@ for d in DATASETS.values():
             name:
                 batch_rule("error_figures", d, b)
             input:
-                evaluations=[f"results/{d.name}/test/{c}/evaluation.npz" for c in batch],
-                metrics=[f"results/{d.name}/test/{c}/metrics.json" for c in batch],
-                tsv=[f"results/{d.name}/test/{c}/metrics.tsv" for c in batch],
+                evaluations=clip_files("evaluation", d, batch),
+                metrics=clip_files("metrics_json", d, batch),
+                tsv=clip_files("metrics_tsv", d, batch),
                 videos=[d.clips.loc[c, "video"] for c in batch],
             output:
                 field=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/error_field.png",
+                        clip_file("error_field", d, c),
                         caption="../report/error_field.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -97,7 +99,7 @@ for d in DATASETS.values():
                 ],
                 trace=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/point_error.png",
+                        clip_file("point_error", d, c),
                         caption="../report/point_error.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -107,7 +109,7 @@ for d in DATASETS.values():
                 ],
                 bars=[
                     report(
-                        f"results/{d.name}/test/{c}/figures/metrics.png",
+                        clip_file("metrics_figure", d, c),
                         caption="../report/metrics_bars.rst",
                         category="5. Evaluation",
                         subcategory=f"{d.name}: {c}",
@@ -117,6 +119,7 @@ for d in DATASETS.values():
                 ],
             params:
                 point=d.config["evaluate"]["point"],
+                code=package_code("error_figures.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
@@ -143,7 +146,7 @@ rule innovations_figure:
             labels={"figure": "Fig. 1 innovation densities"},
         ),
     params:
-        facedyn=FACEDYN,
+        code=package_code("innovations_figure.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -154,15 +157,15 @@ rule innovations_figure:
         "benchmarks/{dataset}/innovations_figure.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} figure innovations --model {input.model} --out {output.figure} > {log} 2>&1"
+    script:
+        "../scripts/innovations_figure.py"
 
 
 rule metrics_summary:
     input:
-        tables=per_test("results/{dataset}/test/{clip}/metrics.tsv"),
-        units=per_test("results/{dataset}/test/{clip}/units.tsv"),
-        observed=per_test("results/{dataset}/test/{clip}/observed.tsv"),
+        tables=per_test("metrics_tsv"),
+        units=per_test("units"),
+        observed=per_test("observed"),
         model=rules.fit.output.summary,
     output:
         tsv=report(
@@ -195,6 +198,7 @@ rule metrics_summary:
         ),
     params:
         evaluate=setting("evaluate"),
+        code=package_code("metrics_summary.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -211,7 +215,7 @@ rule metrics_summary:
 
 rule evaluation_figures:
     input:
-        evaluations=per_test("results/{dataset}/test/{clip}/evaluation.npz"),
+        evaluations=per_test("evaluation"),
         tsv=rules.metrics_summary.output.tsv,
     output:
         pit=report(
@@ -235,6 +239,8 @@ rule evaluation_figures:
             subcategory="{dataset}",
             labels={"figure": "differences from the paper's model"},
         ),
+    params:
+        code=package_code("evaluation_figures.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,
@@ -252,7 +258,7 @@ rule evaluation_figures:
 # Only with a `datasets:` list (all_outputs asks for it): the methods across the datasets.
 rule datasets_summary:
     input:
-        tables=expand("results/{dataset}/metrics.tsv", dataset=list(DATASETS)),
+        tables=[dataset_file(rules.metrics_summary.output.tsv, name) for name in DATASETS],
     output:
         tsv=report(
             "results/summary/metrics.tsv",
@@ -274,6 +280,7 @@ rule datasets_summary:
         ),
     params:
         names=list(DATASETS),
+        code=package_code("datasets_summary.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 1000 * attempt,
         runtime=10,

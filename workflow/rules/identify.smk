@@ -10,6 +10,7 @@ rule fit:
         model=setting_without("model", "from_sweep"),
         split=setting("split"),
         sweep=sweep_grid_for_fit,
+        code=package_code("fit.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 4000 * attempt,
         runtime=60,
@@ -33,13 +34,13 @@ for d in DATASETS.values():
             name:
                 batch_rule("speech_figure", d, b)
             input:
-                model=f"results/{d.name}/model.npz",
-                tracks=[clip_tracks(d.name, c) for c in batch],
+                model=dataset_file(rules.fit.output.model, d.name),
+                tracks=clip_files("tracks", d, batch),
                 sounds=[sound_of(d.name, c) for c in batch],
             output:
                 figures=[
                     report(
-                        f"results/{d.name}/figures/speech/{c}.png",
+                        clip_file("speech_figure", d, c),
                         caption="../report/speech.rst",
                         category="2. Speech input",
                         subcategory=f"{d.name}: {c}",
@@ -50,6 +51,7 @@ for d in DATASETS.values():
             params:
                 split=d.config["split"],
                 roles=["train" if c in d.train else "test" for c in batch],
+                code=package_code("speech_figure.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
@@ -84,7 +86,7 @@ rule summary_tables:
             labels={"table": "tracking statistics (tracks.json)"},
         ),
     params:
-        facedyn=FACEDYN,
+        code=package_code("summary_tables.py"),
     resources:
         mem_mb=lambda wildcards, attempt: 500 * attempt,
         runtime=5,
@@ -95,6 +97,5 @@ rule summary_tables:
         "benchmarks/{dataset}/summary_tables.tsv"
     conda:
         "../envs/facedyn.yaml"
-    shell:
-        "{params.facedyn} tables --model {input.model} --tracks {input.tracks} "
-        "--out-model {output.model} --out-tracks {output.tracks} > {log} 2>&1"
+    script:
+        "../scripts/summary_tables.py"
