@@ -1,7 +1,7 @@
 """Snakemake adapter of rule baselines: fit every baseline once on the training sequences."""
 
 from facedyn.pipeline._common import run_logged
-from facedyn.pipeline.evaluate import fit_baselines_dataset
+from facedyn.pipeline.baselines import fit_baselines_dataset
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 run_logged(

@@ -2,7 +2,7 @@
 metric bars of each test clip of a batch."""
 
 from facedyn.pipeline._common import for_each_clip, run_logged
-from facedyn.pipeline.evaluate import error_figures
+from facedyn.pipeline.error_figures import error_figures
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 i, o = sm.input, sm.output

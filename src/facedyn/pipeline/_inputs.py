@@ -9,7 +9,6 @@ test frame as an independent truth of the aperture.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -18,8 +17,7 @@ from numpy.typing import NDArray
 
 from facedyn.errors import TrackingError
 from facedyn.evaluate.params import EvaluateParams
-
-PathLike = str | os.PathLike[str]
+from facedyn.pipeline._common import PathLike
 
 
 def as_68(points: NDArray | None) -> NDArray[np.float64] | None:
@@ -203,3 +201,31 @@ def lips_of(tracks, model):
         return lip_points(model.reference_points, as_68(tracks.reference_landmarks))
     except InvalidSignalError:
         return None
+
+
+def _present_model_points(tracks, model) -> tuple[np.ndarray, np.ndarray]:
+    """The model's points that these tracks kept: points (T, l', 2) and their model indices."""
+    from facedyn.errors import TrackingError
+
+    where = {int(v): i for i, v in enumerate(tracks.point_ids)}
+    idx = np.asarray([k for k, i in enumerate(model.point_ids) if int(i) in where], np.intp)
+    if idx.size < 3:
+        raise TrackingError(
+            f"only {idx.size} of the model's {model.n_points} points were tracked in this clip; "
+            "check the tracks (a different speaker or camera?)."
+        )
+    cols = [where[int(model.point_ids[k])] for k in idx]
+    return tracks.points[:, cols].astype(np.float64), idx
+
+
+def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str, Any]):
+    """Tracks, test frame range and the speech under it of one test clip."""
+    from facedyn.evaluate.split import audio_frames, held_out_range, split_audio
+    from facedyn.io.media import read_audio
+    from facedyn.tracking.params import load_tracks
+
+    tr = load_tracks(tracks_path)
+    a, b = held_out_range(tr.points.shape[0], split)
+    audio = read_audio(sound)
+    b = max(a + 1, audio_frames(audio, model.fps, b))  # frames the sound covers
+    return tr, (a, b), split_audio(audio, model.fps, a, b)

@@ -1,102 +1,18 @@
-"""The evaluate rules: the baselines of a dataset, every method's metrics on each test clip, and
-the error figures.
-"""
+"""The evaluate rules: every method's metrics on each test clip."""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.pipeline._common import PathLike, as_evaluate_params, for_each_clip, write_json
+from facedyn.pipeline._common import PathLike, as_evaluate_params, for_each_clip
+from facedyn.pipeline.baselines import load_baselines
 from facedyn.pipeline.fit import training_clips
 from facedyn.synthesis.synthesizer import SynthesisParams
-
-
-# ------------------------------------------------------------------------------ evaluation
-def _present_model_points(tracks, model) -> tuple[np.ndarray, np.ndarray]:
-    """The model's points that these tracks kept: points (T, l', 2) and their model indices."""
-    from facedyn.errors import TrackingError
-
-    where = {int(v): i for i, v in enumerate(tracks.point_ids)}
-    idx = np.asarray([k for k, i in enumerate(model.point_ids) if int(i) in where], np.intp)
-    if idx.size < 3:
-        raise TrackingError(
-            f"only {idx.size} of the model's {model.n_points} points were tracked in this clip; "
-            "check the tracks (a different speaker or camera?)."
-        )
-    cols = [where[int(model.point_ids[k])] for k in idx]
-    return tracks.points[:, cols].astype(np.float64), idx
-
-
-def _test_part(model, tracks_path: PathLike, sound: PathLike, split: Mapping[str, Any]):
-    """Tracks, test frame range and the speech under it of one test clip."""
-    from facedyn.evaluate.split import audio_frames, held_out_range, split_audio
-    from facedyn.io.media import read_audio
-    from facedyn.tracking.params import load_tracks
-
-    tr = load_tracks(tracks_path)
-    a, b = held_out_range(tr.points.shape[0], split)
-    audio = read_audio(sound)
-    b = max(a + 1, audio_frames(audio, model.fps, b))  # frames the sound covers
-    return tr, (a, b), split_audio(audio, model.fps, a, b)
-
-
-def fit_baselines_dataset(
-    model_path: PathLike,
-    train_tracks: list[PathLike],
-    train_sounds: list[PathLike],
-    out: PathLike,
-    *,
-    split: Mapping[str, Any],
-    params: Mapping[str, Any] | None = None,
-    summary: PathLike | None = None,
-):
-    """Fit every baseline once on the model's training sequences; save them (one file).
-
-    ``summary`` (JSON) gets what each baseline chose (window, penalty, orders, SIPPY's order
-    and horizon) and the ones skipped, with why.
-    """
-    from facedyn.evaluate.baselines import baseline_info
-    from facedyn.evaluate.protocol import fit_baselines
-    from facedyn.io.modelfile import FacedynModel, save_model
-    from facedyn.pipeline._inputs import training_set
-    from facedyn.synthesis.synthesizer import load_face_model
-
-    model = load_face_model(model_path)
-    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
-    fitted, skipped = fit_baselines(model, training_set(clips, model), as_evaluate_params(params))
-    info = {k: baseline_info(k, b) for k, b in fitted.items()}
-    save_model(
-        out,
-        FacedynModel(
-            components=fitted,
-            metadata={"kind": "facedyn.Baselines", "skipped": skipped, "info": info},
-        ),
-    )
-    if summary is not None:
-        write_json(summary, {"baselines": info, "skipped": skipped})
-    return fitted, skipped
-
-
-def load_baselines(path: PathLike) -> tuple[dict[str, Any], dict[str, str]]:
-    """The baselines written by :func:`fit_baselines_dataset`: (fitted, skipped)."""
-    import facedyn.evaluate.baselines  # noqa: F401 (registers the classes a file may rebuild)
-    from facedyn.errors import CorruptModelError
-    from facedyn.io.modelfile import load_model
-
-    m = load_model(path)
-    if m.metadata.get("kind") != "facedyn.Baselines":
-        raise CorruptModelError(
-            f"{path} is a facedyn model file but not fitted baselines; write it with the "
-            "workflow's rule baselines (facedyn.pipeline.evaluate.fit_baselines_dataset)."
-        )
-    return dict(m.components), dict(m.metadata.get("skipped", {}))
 
 
 def evaluate_clip(
@@ -262,57 +178,3 @@ def _evaluate_loaded(
             **{f"psd_velocity_{k}": np.asarray(v) for k, v in spectra["velocity"].items()},
         )
     return ev
-
-
-# ----------------------------------------------------------------------------------- figures
-def error_figures(
-    evaluation: PathLike,
-    metrics_json: PathLike,
-    metrics_tsv: PathLike,
-    video: PathLike,
-    *,
-    field: PathLike,
-    trace: PathLike,
-    bars: PathLike,
-    point: int | None = None,
-) -> None:
-    """The paper's Fig. 3 (error vector field of a typical frame; one point's error over
-    time) and a bar chart of the metrics of every method."""
-    import pandas as pd
-
-    from facedyn.figures.evaluate import plot_metrics_bars
-    from facedyn.figures.synthesis import plot_error_field, plot_point_error_trace
-    from facedyn.io.media import read_video
-
-    with np.load(evaluation, allow_pickle=False) as z:
-        truth = z["synth_truth"].astype(np.float64)
-        full = z["synth_full"].astype(np.float64)
-        err = {str(m): z[f"error_{m}"] for m in z["methods"] if str(m) != "truth"}
-        a, _ = (int(v) for v in z["test_frames"])
-        fps = float(z["fps"])
-    meta = json.loads(Path(metrics_json).read_text())["meta"]
-    measured = np.isfinite(truth).all(axis=2)  # (T, l): the scored samples
-    with np.errstate(invalid="ignore"):
-        frame_err = np.where(measured.any(axis=1), np.nanmean(err["full"], axis=1), np.inf)
-    order = np.argsort(frame_err)
-    n_scored = int(np.isfinite(frame_err).sum())
-    t = int(order[n_scored // 2])  # the typical (median-error) scored frame
-    image = read_video(video, start=a + t, stop=a + t + 1)[0][0]
-    ok = measured[t]
-    plot_error_field(image, truth[t, ok], full[t, ok], field, frame_index=a + t)
-    n_points = truth.shape[1]
-    if point is None:
-        if n_points > 100:
-            point = 100
-        else:
-            mouth = meta["mouth_idx"]
-            spread = np.nanstd(truth[:, mouth], axis=0).sum(axis=1)
-            point = int(mouth[int(np.nanargmax(spread))])
-    others = {k: err[k][:, point] for k in ("deterministic", "mean_shape") if k in err}
-    plot_point_error_trace(err["full"][:, point], fps, trace, point, others=others)
-    table = pd.read_csv(metrics_tsv, sep="\t")
-    plot_metrics_bars(
-        table[table["method"] != "truth"],
-        bars,
-        metrics=("rmse_px", "energy_score", "aperture_corr"),
-    )

@@ -9,7 +9,7 @@ import numpy as np
 
 from facedyn.evaluate.params import EvaluateParams
 from facedyn.pipeline._common import PathLike
-from facedyn.pipeline.evaluate import _present_model_points, _test_part
+from facedyn.pipeline._inputs import _present_model_points, _test_part
 
 
 def render_test(

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from facedyn.pipeline._common import PathLike
-from facedyn.pipeline.evaluate import _test_part
+from facedyn.pipeline._inputs import _test_part
 from facedyn.synthesis.synthesizer import SynthesisParams
 
 
