@@ -2,7 +2,7 @@
 #   make demo   install (once), run the workflow on the synthetic demo clip, print where outputs are
 #   make test   install (once, with test tools), ruff, pytest, snakemake --lint, dry run
 #   make grid SPEAKER=s1   get one GRID speaker into data/grid/s1 (checked against kept SHA-256s)
-# The rules call the package as `python -m facedyn` through Snakemake's own interpreter, so
+# The rules call the package through script adapters run by Snakemake's own interpreter, so
 # nothing here (or in the README's commands) needs the venv on PATH.
 SHELL := /bin/bash
 PYTHON ?= python3

@@ -18,7 +18,15 @@ from facedyn.pipeline._common import (
     log,
     write_json,
 )
-from facedyn.pipeline.outputs import parse_clip
+
+
+def parse_clip(spec: str) -> tuple[Path, Path]:
+    """``VIDEO`` or ``VIDEO:SOUND`` -> (video, sound); the sound defaults to the video's track."""
+    p = Path(spec)
+    if p.exists() or ":" not in spec:
+        return p, p
+    video, _, sound = spec.rpartition(":")
+    return Path(video), Path(sound)
 
 
 def training_clips(tracks: list, sounds: list[PathLike], videos: list, split=None) -> list:

@@ -100,10 +100,3 @@ def _tracking_note(folder: Path) -> list[str]:
 
 
 # ------------------------------------------------------------------------- fit / synthesize
-def parse_clip(spec: str) -> tuple[Path, Path]:
-    """``VIDEO`` or ``VIDEO:SOUND`` -> (video, sound); the sound defaults to the video's track."""
-    p = Path(spec)
-    if p.exists() or ":" not in spec:
-        return p, p
-    video, _, sound = spec.rpartition(":")
-    return Path(video), Path(sound)
