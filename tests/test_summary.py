@@ -158,3 +158,16 @@ def test_summarize_writes_intervals_claims_and_html(tmp_path, rng):
     c = pd.read_csv(claims, sep="\t").set_index("id")
     assert bool(c.loc["full_beats_gaussian_energy_score", "holds"])
     assert "reference" in html.read_text() or "full wins" in html.read_text()
+
+
+def test_summarize_an_empty_table_is_a_data_error_naming_it(tmp_path, capsys):
+    from facedyn.cli import main
+
+    empty = tmp_path / "clip" / "metrics.tsv"
+    empty.parent.mkdir()
+    empty.write_text("")
+    code = main(["summarize", str(empty), "--out", str(tmp_path / "out.tsv")])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert str(empty) in err and "Traceback" not in err
+    assert not (tmp_path / "out.tsv").exists()

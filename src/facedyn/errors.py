@@ -53,6 +53,11 @@ class ConfigError(FacedynError, ValueError):
     """The configuration or the clip table is invalid (names the key and the fix)."""
 
 
+# --- results tables ------------------------------------------------------------------
+class ResultsTableError(FacedynError, ValueError):
+    """A metrics or units table given to a summary is empty or unreadable (names the file)."""
+
+
 # --- media ---------------------------------------------------------------------------
 class MediaError(FacedynError):
     """A media file cannot be used."""

@@ -8,9 +8,24 @@ from pathlib import Path
 import numpy as np
 
 from facedyn._atomic import atomic_path
+from facedyn.errors import ResultsTableError
 from facedyn.evaluate.params import EvaluateParams
 from facedyn.figures.tables import _comparison_html, _comparison_rows, _html_document
 from facedyn.pipeline._common import PathLike
+
+
+def _read_tsv(path: PathLike):
+    """One results table; an empty (0-byte) or unparsable file is a data error naming it."""
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path, sep="\t")
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise ResultsTableError(
+            f"{path}: not a tab-separated results table ({exc}); re-create it with the rule or "
+            "command that writes it (e.g. remove it and rerun the workflow)."
+        ) from exc
+    return df
 
 
 def _unit_table(tables: list[PathLike], units: list[PathLike] | None):
@@ -22,14 +37,14 @@ def _unit_table(tables: list[PathLike], units: list[PathLike] | None):
     if units:
         for t in units:
             clip = Path(t).parent.name
-            df = pd.read_csv(t, sep="\t")
+            df = _read_tsv(t)
             df.insert(0, "clip", clip)
             df["unit"] = [f"{clip}/{u}" for u in df["unit"]]
             frames.append(df)
     else:
         for t in tables:
             clip = Path(t).parent.name
-            df = pd.read_csv(t, sep="\t")
+            df = _read_tsv(t)
             df.insert(0, "clip", clip)
             df.insert(1, "unit", clip)
             frames.append(df)
@@ -84,7 +99,7 @@ def observed_summary(tables: list[PathLike], out: PathLike) -> None:
     over the clips per protocol and method (``clips``: how many scored it), one TSV."""
     import pandas as pd
 
-    frames = [pd.read_csv(t, sep="\t") for t in tables]
+    frames = [_read_tsv(t) for t in tables]
     df = pd.concat(frames, ignore_index=True)
     keys = ["protocol", "method"]
     cols = [c for c in df.columns if c not in keys]
