@@ -175,9 +175,7 @@ def rmse_px(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None) -
     The error measure of the paper's cross-validation (section 6, Fig. 3).
     """
     t, s, m = _pair(truth, synth, mask)
-    if not m.any():
-        raise _no_samples("rmse_px")
-    return float(np.sqrt(np.mean(np.sum((t - s) ** 2, axis=2)[m])))
+    return float(rmse_each(t, s[None], m)[0])
 
 
 def remove_time_mean(points: ArrayLike, mask: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -330,11 +328,7 @@ def lmd(
     ECCV 2018.
     """
     t, s, m = _pair(truth, synth, mask)
-    idx = _index(mouth_idx, t.shape[1])
-    mm = m[:, idx]
-    if not mm.any():
-        raise _no_samples("lmd")
-    return float(np.mean(np.linalg.norm(t[:, idx] - s[:, idx], axis=2)[mm]))
+    return float(lmd_each(t, s[None], _index(mouth_idx, t.shape[1]), m)[0])
 
 
 def lip_vertex_error(
@@ -356,13 +350,7 @@ def lip_vertex_error(
     "FaceFormer: speech-driven 3D facial animation with transformers", CVPR 2022.
     """
     t, s, m = _pair(truth, synth, mask)
-    idx = _index(mouth_idx, t.shape[1])
-    mm = m[:, idx]
-    rows = mm.any(axis=1)
-    if not rows.any():
-        raise _no_samples("lip_vertex_error")
-    err = np.where(mm, np.sum((t[:, idx] - s[:, idx]) ** 2, axis=2), -np.inf)
-    return float(np.mean(np.max(err[rows], axis=1)))
+    return float(lip_vertex_error_each(t, s[None], _index(mouth_idx, t.shape[1]), m)[0])
 
 
 def velocity_error(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = None) -> float:
@@ -376,13 +364,7 @@ def velocity_error(truth: ArrayLike, synth: ArrayLike, mask: ArrayLike | None = 
         (:func:`step_mask`). Zero for any constant offset; needs ``T >= 2``.
     """
     t, s, m = _pair(truth, synth, mask)
-    if t.shape[0] < 2:
-        raise InvalidSignalError("velocity_error needs at least 2 frames.")
-    sm = step_mask(m)
-    if not sm.any():
-        raise _no_samples("velocity_error")
-    d = np.diff(t, axis=0) - np.diff(s, axis=0)
-    return float(np.sqrt(np.mean(np.sum(d**2, axis=2)[sm])))
+    return float(velocity_error_each(t, s[None], m)[0])
 
 
 def lip_aperture(
@@ -686,19 +668,69 @@ def increment_kurtosis(points: ArrayLike, mask: ArrayLike | None = None) -> floa
     Gaussian; this compares the heavy tails of the synthesized and the true motion.
     """
     p, m = _masked_truth(points, mask)
-    if p.shape[0] < 3:
+    return float(increment_kurtosis_each(p[None], m)[0])
+
+
+# ----------------------------------------------------------------- one value per sample
+# The metrics above for S motions at once, for the scoring of sampled methods: ``t`` is the
+# truth with its unscored samples 0 (T, l, 2), ``s`` the motions (S, T, l, 2), finite, ``m``
+# the mask (T, l) and ``idx`` checked point indices; the callers check them (the functions
+# above, or facedyn.evaluate.protocol once per method). Each returns shape (S,), the value
+# the metric gives each motion alone.
+def rmse_each(t: NDArray, s: NDArray, m: NDArray) -> NDArray[np.float64]:
+    """:func:`rmse_px` of each of ``S`` motions."""
+    if not m.any():
+        raise _no_samples("rmse_px")
+    return np.sqrt(np.mean(np.sum((t - s) ** 2, axis=3)[:, m], axis=1))
+
+
+def lmd_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> NDArray[np.float64]:
+    """:func:`lmd` of each of ``S`` motions."""
+    mm = m[:, idx]
+    if not mm.any():
+        raise _no_samples("lmd")
+    return np.mean(np.linalg.norm(t[:, idx] - s[:, :, idx], axis=3)[:, mm], axis=1)
+
+
+def lip_vertex_error_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> NDArray:
+    """:func:`lip_vertex_error` of each of ``S`` motions."""
+    mm = m[:, idx]
+    rows = mm.any(axis=1)
+    if not rows.any():
+        raise _no_samples("lip_vertex_error")
+    err = np.where(mm, np.sum((t[:, idx] - s[:, :, idx]) ** 2, axis=3), -np.inf)
+    return np.mean(np.max(err[:, rows], axis=2), axis=1)
+
+
+def velocity_error_each(t: NDArray, s: NDArray, m: NDArray) -> NDArray[np.float64]:
+    """:func:`velocity_error` of each of ``S`` motions."""
+    if t.shape[0] < 2:
+        raise InvalidSignalError("velocity_error needs at least 2 frames.")
+    sm = step_mask(m)
+    if not sm.any():
+        raise _no_samples("velocity_error")
+    d = np.diff(t, axis=0) - np.diff(s, axis=1)
+    return np.sqrt(np.mean(np.sum(d**2, axis=3)[:, sm], axis=1))
+
+
+def increment_kurtosis_each(p: NDArray, m: NDArray) -> NDArray[np.float64]:
+    """:func:`increment_kurtosis` of each of ``S`` motions ``p`` (S, T, l, 2), unscored
+    samples 0."""
+    S, T = p.shape[:2]
+    if T < 3:
         raise InvalidSignalError("increment_kurtosis needs at least 3 frames.")
     sm = np.repeat(step_mask(m), 2, axis=1)  # (T - 1, 2 l) per coordinate
-    d = np.diff(p, axis=0).reshape(p.shape[0] - 1, -1)
+    d = np.diff(p, axis=1).reshape(S, T - 1, -1)
     n = sm.sum(axis=0)
-    mean = np.where(n > 0, np.sum(np.where(sm, d, 0.0), axis=0) / np.maximum(n, 1), 0.0)
-    d = np.where(sm, d - mean, 0.0)
-    sd = np.sqrt(np.sum(d**2, axis=0) / np.maximum(n, 1))
-    scale = max(1.0, float(np.abs(p).max()))
-    keep = (sd > 1e-9 * scale) & (n >= 2)
-    if not np.any(keep):
-        return math.nan
-    z = (d[:, keep] / sd[keep])[sm[:, keep]]
-    z = z - z.mean()
-    m2 = float(np.mean(z**2))
-    return float(np.mean(z**4) / m2**2 - 3.0)  # stats.kurtosis(fisher, bias) without its wrapper
+    mean = np.where(n > 0, np.sum(np.where(sm, d, 0.0), axis=1) / np.maximum(n, 1), 0.0)
+    d = np.where(sm, d - mean[:, None], 0.0)
+    sd = np.sqrt(np.sum(d**2, axis=1) / np.maximum(n, 1))  # (S, 2 l)
+    scale = np.maximum(1.0, np.abs(p).reshape(S, -1).max(axis=1))
+    keep = (sd > 1e-9 * scale[:, None]) & (n >= 2)
+    out = np.full(S, math.nan)
+    for k in np.flatnonzero(keep.any(axis=1)):  # each pools its own moving coordinates
+        z = (d[k][:, keep[k]] / sd[k, keep[k]])[sm[:, keep[k]]]
+        z = z - z.mean()
+        m2 = float(np.mean(z**2))
+        out[k] = np.mean(z**4) / m2**2 - 3.0  # stats.kurtosis(fisher, bias) without its wrapper
+    return out

@@ -29,6 +29,7 @@ by Speech", ECCV 2004, section 6 (cross-validation, Fig. 3).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -59,16 +60,17 @@ from facedyn.evaluate.metrics import (
     av_offset,
     diversity,
     increment_kurtosis,
+    increment_kurtosis_each,
     lip_aperture,
-    lip_vertex_error,
-    lmd,
+    lip_vertex_error_each,
+    lmd_each,
     mouth_points,
     mouth_width,
     remove_time_mean,
-    rmse_px,
+    rmse_each,
     series_correlation,
     step_mask,
-    velocity_error,
+    velocity_error_each,
 )
 from facedyn.evaluate.params import EvaluateParams
 
@@ -411,15 +413,24 @@ def _score_unit(
             )
         }
         aps = []
+        smp = scores._inputs(filled, smp, mask)[1]  # checked once; the kernels trust it
         smp_motion = remove_time_mean(smp, mask)
-        for s, s_motion in zip(smp, smp_motion, strict=True):
-            per["rmse_px"].append(rmse_px(filled, s, mask))
-            per["rmse_motion_px"].append(rmse_px(filled_motion, s_motion, mask))
-            per["lmd_px"].append(lmd(filled, s, ctx.mouth_idx, mask))
-            per["lve_px2"].append(lip_vertex_error(filled, s, ctx.mouth_idx, mask))
-            per["velocity_error_px"].append(
-                velocity_error(filled, s, mask) if T >= 2 and step_mask(mask).any() else math.nan
-            )
+        # the metrics of each sample, all samples at once
+        per["rmse_px"] = list(rmse_each(filled, smp, mask))
+        per["rmse_motion_px"] = list(rmse_each(filled_motion, smp_motion, mask))
+        per["lmd_px"] = list(lmd_each(filled, smp, ctx.mouth_idx, mask))
+        per["lve_px2"] = list(lip_vertex_error_each(filled, smp, ctx.mouth_idx, mask))
+        per["velocity_error_px"] = (
+            list(velocity_error_each(filled, smp, mask))
+            if T >= 2 and step_mask(mask).any()
+            else [math.nan] * S
+        )
+        per["increment_kurtosis"] = (
+            list(increment_kurtosis_each(np.where(mask[:, :, None], smp, 0.0), mask))
+            if T >= 3
+            else [math.nan] * S
+        )
+        for s in smp:
             # a method's own aperture (every lip point, every frame), compared on the frames
             # where the truth's is defined; the truth's from the lip points it measured
             own = ap_truth if name == "truth" else ctx.aperture(s)
@@ -429,7 +440,6 @@ def _score_unit(
             per["aperture_corr_landmarks"].append(
                 series_correlation(lm_open, ap) if lm_open is not None else math.nan
             )
-            per["increment_kurtosis"].append(increment_kurtosis(s, mask) if T >= 3 else math.nan)
             series = own  # the synthesized motion has every point on every frame
             try:
                 if not np.all(np.isfinite(series)):
@@ -453,8 +463,9 @@ def _score_unit(
         out["energy_score_motion"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
         vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
         out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
-        out["coverage_50"] = scores.interval_coverage(filled, smp, 0.5, mask)
-        out["coverage_90"] = scores.interval_coverage(filled, smp, 0.9, mask)
+        out["coverage_50"], out["coverage_90"] = scores.interval_coverages(
+            filled, smp, [0.5, 0.9], mask
+        )
         if S > 1:
             counts = scores.pit_histogram(scores.pit_values(filled, smp, mask, seed=ctx.seed))
             out["pit_deviation"] = scores.pit_deviation(counts)
@@ -731,6 +742,35 @@ def _split_meta(
     }
 
 
+_MOUTH_CHOICE: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+
+
+def _mouth_choice(
+    trp: list[NDArray[np.float64]], n_mouth: int, vs_n: int | None
+) -> tuple[NDArray[np.intp], NDArray[np.intp] | None, float]:
+    """Mouth points, variogram points and mouth width chosen on the training points.
+
+    The same for every test clip of a dataset and both protocols, so the last choice is
+    kept, keyed by a digest of the training points' bytes (the percentiles over every
+    training frame cost more than the digest).
+    """
+    h = hashlib.blake2b(digest_size=16)
+    for p in trp:
+        a = np.ascontiguousarray(p, dtype=np.float64)
+        h.update(np.asarray(a.shape, np.int64).tobytes())
+        h.update(a.view(np.uint8).reshape(-1))
+    key = (h.digest(), n_mouth, vs_n)
+    if key not in _MOUTH_CHOICE:
+        allp = np.concatenate(trp)
+        mean = allp.mean(axis=0)
+        mouth_idx = mouth_points(mean, n_mouth, train_points=allp)
+        vs_idx = None if vs_n is None else mouth_points(mean, vs_n, train_points=allp)
+        _MOUTH_CHOICE.clear()
+        _MOUTH_CHOICE[key] = (mouth_idx, vs_idx, mouth_width(mean, mouth_idx))
+    mouth_idx, vs_idx, width = _MOUTH_CHOICE[key]
+    return mouth_idx.copy(), None if vs_idx is None else vs_idx.copy(), width
+
+
 def score_methods(
     samples: dict[str, NDArray[np.float64]],
     train_points: list[NDArray[np.float64]],
@@ -799,12 +839,9 @@ def score_methods(
             )
     fps = float(fps)
     T = tep.shape[0]
-    allp = np.concatenate(trp)
-    mouth_idx = mouth_points(allp.mean(axis=0), min(n_mouth, n_points), train_points=allp)
-    vs_idx = None
-    if params.variogram_points is not None and params.variogram_points < n_points:
-        vs_idx = mouth_points(allp.mean(axis=0), int(params.variogram_points), train_points=allp)
-    width = mouth_width(allp.mean(axis=0), mouth_idx)
+    vs_n = params.variogram_points
+    vs_n = int(vs_n) if vs_n is not None and vs_n < n_points else None
+    mouth_idx, vs_idx, width = _mouth_choice(trp, min(n_mouth, n_points), vs_n)
     env = audio_envelope(test.audio, fps, T_all, window_ms)[start:]
     lips = None
     if test.lips is not None:

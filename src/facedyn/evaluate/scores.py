@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import fft as sp_fft
 from scipy import signal, stats
 
 from facedyn._validation import check_finite, int_in_range
@@ -46,6 +47,7 @@ __all__ = [
     "coverage_by_frame",
     "energy_score",
     "interval_coverage",
+    "interval_coverages",
     "log_spectral_distance",
     "pit_by_frame",
     "pit_deviation",
@@ -55,6 +57,7 @@ __all__ = [
     "spectrum",
     "variogram_score",
     "velocity_wasserstein",
+    "wasserstein_1d",
     "welch_length",
 ]
 
@@ -196,15 +199,51 @@ def interval_coverage(
         0.81 instead of 0.9 with 20 samples). A point forecast (``S = 1``) has an empty
         interval and covers nothing (0).
     """
-    if not 0.0 < float(level) < 1.0:
-        raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
+    return interval_coverages(truth, samples, [level], mask)[0]
+
+
+def interval_coverages(
+    truth: ArrayLike, samples: ArrayLike, levels: ArrayLike, mask: ArrayLike | None = None
+) -> list[float]:
+    """:func:`interval_coverage` at several levels, from one pass over the samples."""
+    lv = [float(x) for x in np.atleast_1d(np.asarray(levels, dtype=np.float64))]
+    for level in lv:
+        if not 0.0 < level < 1.0:
+            raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
     t, s, m = _inputs(truth, samples, mask)
     if not m.any():
-        return math.nan
-    a = (1.0 - float(level)) / 2.0
-    lo, hi = np.quantile(s, [a, 1.0 - a], axis=0, method="weibull")
-    inside = (t >= lo) & (t <= hi) & (hi > lo)
-    return float(inside[m].mean())
+        return [math.nan] * len(lv)
+    q = [x for level in lv for x in ((1.0 - level) / 2.0, 1.0 - (1.0 - level) / 2.0)]
+    bounds = _weibull_quantiles(s, q)
+    out = []
+    for k in range(len(lv)):
+        lo, hi = bounds[2 * k], bounds[2 * k + 1]
+        inside = (t >= lo) & (t <= hi) & (hi > lo)
+        out.append(float(inside[m].mean()))
+    return out
+
+
+def _weibull_quantiles(s: NDArray[np.float64], q: list[float]) -> list[NDArray[np.float64]]:
+    """``np.quantile(s, q, axis=0, method="weibull")`` from one sort of the samples axis
+    (the same arithmetic: virtual index ``S q + q - 1``, clipped to the first and last
+    order statistics, and numpy's two-sided linear interpolation), several times faster
+    than numpy's partition of a non-contiguous axis."""
+    n = s.shape[0]
+    srt = np.sort(s, axis=0)
+    out = []
+    for qq in q:
+        h = n * qq + (0.0 + qq * 1.0) - 1.0
+        if h < 0:
+            out.append(srt[0])
+        elif h >= n - 1:
+            out.append(srt[-1])
+        else:
+            k = math.floor(h)
+            g = h - k
+            a, b = srt[k], srt[k + 1]
+            d = b - a
+            out.append(b - d * (1.0 - g) if g >= 0.5 else a + d * g)
+    return out
 
 
 def coverage_by_frame(
@@ -237,7 +276,7 @@ def coverage_by_frame(
         raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
     t, s, m = _inputs(truth, samples, mask)
     a = (1.0 - float(level)) / 2.0
-    lo, hi = np.quantile(s, [a, 1.0 - a], axis=0, method="weibull")
+    lo, hi = _weibull_quantiles(s, [a, 1.0 - a])
     inside = ((t >= lo) & (t <= hi) & (hi > lo)) & m[:, :, None]
     n = 2 * m.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -377,25 +416,39 @@ def spectrum(
     v = np.asarray(valid, bool)
     v = np.broadcast_to(v[:, None] if v.ndim == 1 else v, (T, C))
     freqs = np.fft.rfftfreq(nperseg, d=1.0 / fps)
-    total = np.zeros(freqs.size)
-    weight = 0
-    # channels with the same validity pattern share their runs
-    patterns, inverse = np.unique(v.T, axis=0, return_inverse=True)
-    step = nperseg - nperseg // 2
-    for k, pat in enumerate(patterns):
-        cols = np.flatnonzero(inverse.reshape(-1) == k)
-        for a, b in runs(pat):
-            if b - a < nperseg:
-                continue
-            _, p = signal.welch(
-                x[:, a:b, cols], fs=fps, nperseg=nperseg, noverlap=nperseg // 2, axis=1
-            )
-            n_seg = 1 + (b - a - nperseg) // step
-            total += n_seg * p.sum(axis=(0, 2))
-            weight += n_seg * S * cols.size
-    if weight == 0:
+    starts, cols = _welch_segments(v, nperseg)
+    if starts.size == 0:
         return freqs, np.full(freqs.size, np.nan), 0
-    return freqs, total / weight, int(weight // (S * C))
+    # every segment's periodogram, as scipy.signal.welch makes them (Hann window, mean
+    # removed per segment, one-sided density), summed over segments, channels and samples:
+    # the mean of welch over each channel's runs weighted by their segment counts
+    win = signal.get_window("hann", nperseg)
+    scale = 1.0 / (float(fps) * float(np.sum(win * win)))
+    total = np.zeros(freqs.size)
+    lags = np.arange(nperseg)
+    chunk = max(1, 2_000_000 // (S * nperseg))
+    for i in range(0, starts.size, chunk):
+        seg = x[:, starts[i : i + chunk, None] + lags, cols[i : i + chunk, None]]
+        seg = seg - seg.mean(axis=2, keepdims=True)
+        f = sp_fft.rfft(seg * win, axis=2)
+        total += np.sum(f.real**2 + f.imag**2, axis=(0, 1))
+    total *= scale
+    total[1 : None if nperseg % 2 else -1] *= 2.0
+    return freqs, total / (S * starts.size), int(starts.size // C)
+
+
+def _welch_segments(valid: NDArray[np.bool_], nperseg: int) -> tuple[NDArray, NDArray]:
+    """Start frame and channel of every Welch segment (``nperseg`` frames, half overlap) of
+    every run of at least ``nperseg`` valid frames of every channel of ``valid`` (T, C)."""
+    edge = np.diff(np.pad(valid.T.astype(np.int8), ((0, 0), (1, 1))), axis=1)
+    col, a = np.nonzero(edge == 1)  # run starts, by channel then frame
+    b = np.nonzero(edge == -1)[1]  # and their ends, in the same order
+    step = nperseg - nperseg // 2
+    long = b - a >= nperseg
+    col, a, n_seg = col[long], a[long], (b[long] - a[long] - nperseg) // step + 1
+    first = np.repeat(np.cumsum(n_seg) - n_seg, n_seg)
+    starts = np.repeat(a, n_seg) + step * (np.arange(int(n_seg.sum())) - first)
+    return starts.astype(np.intp), np.repeat(col, n_seg).astype(np.intp)
 
 
 def log_spectral_distance(psd_truth: ArrayLike, psd_synth: ArrayLike) -> float:
@@ -431,4 +484,23 @@ def velocity_wasserstein(truth: ArrayLike, samples: ArrayLike, mask: ArrayLike |
         return math.nan
     vt = np.diff(t, axis=0)[sm]
     vs = np.diff(s, axis=1)[:, sm].reshape(-1)
-    return float(stats.wasserstein_distance(vt, vs))
+    return wasserstein_1d(vt, vs)
+
+
+def wasserstein_1d(u: ArrayLike, v: ArrayLike) -> float:
+    """Wasserstein-1 distance of two empirical distributions (equal weights per value).
+
+    When ``v`` has ``k`` times as many values as ``u`` (``k`` samples pooled on the truth's
+    increments), the quantile function of ``u`` is constant over each run of ``k``
+    consecutive quantiles of ``v``, so the distance is exactly ``mean_j |v_(j) - u_(j // k)|``
+    over the sorted values: two sorts and one pass. Other sizes go to
+    :func:`scipy.stats.wasserstein_distance` (the same number, by merging the two CDFs).
+    """
+    a = np.asarray(u, dtype=np.float64).reshape(-1)
+    b = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.size == 0 or b.size == 0:
+        raise InvalidSignalError("the Wasserstein distance needs values on both sides.")
+    if b.size % a.size:
+        return float(stats.wasserstein_distance(a, b))
+    k = b.size // a.size
+    return float(np.mean(np.abs(np.sort(b).reshape(a.size, k) - np.sort(a)[:, None])))
