@@ -30,7 +30,7 @@ def test_wasserstein_equals_scipy_for_multiples_and_other_sizes(rng):
 def _spectrum_by_scipy(x, valid, fps, nperseg):
     """The definition: scipy's Welch PSD of every run of at least nperseg valid frames of
     every channel and sample, weighted by its segment count."""
-    S, T, C = x.shape
+    S, C = x.shape[0], x.shape[2]
     total, weight = 0.0, 0
     step = nperseg - nperseg // 2
     for c in range(C):

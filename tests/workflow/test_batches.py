@@ -46,8 +46,8 @@ def test_clips_are_tracked_and_tested_in_batches(tmp_path):
             f"{stage}_spk_0",
             f"{stage}_spk_1",
         ], plan
-    assert plan["fit"] == plan["baselines"] == 1
-    assert plan["total"] == 4 + 5 * 2 + 7  # + fit, baselines, 4 dataset summaries, all
+    assert plan["train_list"] == plan["fit"] == plan["baselines"] == 1
+    assert plan["total"] == 4 + 5 * 2 + 8  # + the list, fit, baselines, 4 summaries, all
 
 
 def test_one_clip_plans_the_reference_and_its_own_batch(tmp_path):

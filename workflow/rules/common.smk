@@ -264,6 +264,7 @@ wildcard_constraints:
 # Rules of a few seconds that read and write small files: on the head node under SLURM.
 localrules:
     all,
+    train_list,
     summary_tables,
     innovations_figure,
     metrics_summary,
@@ -374,19 +375,15 @@ def sound_of(dataset, clip):
     return row["audio"] if row["audio"] else row["video"]
 
 
-def train_speech(wildcards):
-    """The training clips' tracks and sounds (what the baselines and the sweep read)."""
+def train_inputs(wildcards):
+    """The training clips' tracks, sounds and videos: the inputs of rule train_list, whose
+    list the fit, the baselines, the sweep points and the evaluation read."""
     d = ds(wildcards)
     return {
         "tracks": clip_files("tracks", d, d.train),
         "sounds": [sound_of(d.name, c) for c in d.train],
+        "videos": [d.clips.loc[c, "video"] for c in d.train],
     }
-
-
-def train_inputs(wildcards):
-    """The training clips' tracks, sounds and videos (the fit also reads the textures)."""
-    d = ds(wildcards)
-    return {**train_speech(wildcards), "videos": [d.clips.loc[c, "video"] for c in d.train]}
 
 
 def test_inputs(wildcards):

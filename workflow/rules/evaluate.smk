@@ -1,6 +1,6 @@
 rule baselines:
     input:
-        unpack(train_speech),
+        train=rules.train_list.output.list,
         model=rules.fit.output.model,
     output:
         baselines="results/{dataset}/baselines.npz",
@@ -36,7 +36,7 @@ for d in DATASETS.values():
             name:
                 batch_rule("evaluate", d, b)
             input:
-                train_tracks=clip_files("tracks", d, d.train),
+                train=dataset_file(rules.train_list.output.list, d.name),
                 model=dataset_file(rules.fit.output.model, d.name),
                 baselines=dataset_file(rules.baselines.output.baselines, d.name),
                 test_tracks=clip_files("tracks", d, batch),

@@ -1,7 +1,29 @@
-rule fit:
+# The training clips' tracks, sounds and videos as one list, the one input of every rule that
+# reads them all (facedyn.pipeline.train_list: a dry run resolves each file once, not once
+# per reader).
+rule train_list:
     input:
         unpack(train_inputs),
+    output:
+        list="results/{dataset}/train.tsv",
+    params:
+        clips=lambda wildcards: list(ds(wildcards).train),
+        code=package_code("train_list.py"),
+    threads: 1
+    log:
+        "logs/{dataset}/train_list.log",
+    benchmark:
+        "benchmarks/{dataset}/train_list.tsv"
+    conda:
+        "../envs/facedyn.yaml"
+    script:
+        "../scripts/train_list.py"
+
+
+rule fit:
+    input:
         unpack(sweep_choice),
+        train=rules.train_list.output.list,
     output:
         model="results/{dataset}/model.npz",
         summary="results/{dataset}/model.json",

@@ -7,8 +7,8 @@
 
 rule sweep_point:
     input:
-        unpack(train_speech),
         unpack(test_inputs),
+        train=rules.train_list.output.list,
     output:
         metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
     params:

@@ -1,8 +1,8 @@
-"""Snakemake adapter of the evaluate rules: every method's metrics on each test clip of a
-batch (the model, its training sequences and the baselines read once)."""
+"""Snakemake adapter of the evaluate rules: every method's metrics on a batch of test clips."""
 
 from facedyn.pipeline._common import run_logged
 from facedyn.pipeline.evaluate import evaluate_clips
+from facedyn.pipeline.train_list import with_train_list
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 columns = {  # each clip's keywords of facedyn.pipeline.evaluate.evaluate_clip
@@ -18,13 +18,13 @@ columns = {  # each clip's keywords of facedyn.pipeline.evaluate.evaluate_clip
 }
 run_logged(
     sm.log[0],
+    with_train_list,
+    sm.input.train,
     evaluate_clips,
-    sm.input.model,
-    list(sm.input.train_tracks),
-    sm.input.baselines,
-    [dict(zip(columns, row, strict=True)) for row in zip(*columns.values(), strict=True)],
-    split=sm.params.split,
+    {"train_tracks": "tracks"},
+    model_path=sm.input.model,
+    baselines=sm.input.baselines,
+    clips=[dict(zip(columns, row, strict=True)) for row in zip(*columns.values(), strict=True)],
     params=sm.params.evaluate,
-    seed=sm.params.seed,
-    calibrated=sm.params.calibrated,
+    **{k: sm.params[k] for k in ("split", "seed", "calibrated")},
 )
