@@ -30,6 +30,16 @@ def test_round_trip_keeps_every_clip_in_order(tmp_path, clips):
     assert got.sounds == ["s1.wav", "s2.wav", "v3.mp4"] and got.videos == ["v1", "v2", "v3.mp4"]
 
 
+def test_paths_inside_the_working_folder_are_relative(tmp_path, clips, monkeypatch):
+    names, tracks = clips
+    monkeypatch.chdir(tmp_path)
+    outside = str(tmp_path.parent / "elsewhere.wav")
+    write_train_list(names, tracks, [outside] * 3, ["a1/v.mp4"] * 3, "train.tsv")
+    got = read_train_list("train.tsv")
+    assert got.tracks == [f"{c}/tracks.npz" for c in names]
+    assert got.sounds == [outside] * 3 and got.videos == ["a1/v.mp4"] * 3
+
+
 def test_a_track_changed_after_the_list_is_named(tmp_path, clips):
     names, tracks = clips
     out = tmp_path / "train.tsv"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,14 @@ def _sha256(path: PathLike) -> str:
     return h.hexdigest()
 
 
+def _portable(path: PathLike) -> str:
+    """``path`` relative to the working folder when it is inside it (a run moved or made in
+    another folder lists the same), else absolute."""
+    full = os.path.abspath(path)
+    rel = os.path.relpath(full)
+    return full if rel == ".." or rel.startswith(".." + os.sep) else rel
+
+
 def write_train_list(
     clips: Sequence[str],
     tracks: Sequence[PathLike],
@@ -53,7 +62,10 @@ def write_train_list(
     videos: Sequence[PathLike],
     out: PathLike,
 ) -> None:
-    """Write the list of training clips (one row each, :data:`COLUMNS`), atomically."""
+    """Write the list of training clips (one row each, :data:`COLUMNS`), atomically.
+
+    Paths inside the working folder are written relative to it, others absolute, so the
+    list of a run does not depend on where its folder is."""
     n = len(clips)
     if not n or not len(tracks) == len(sounds) == len(videos) == n:
         raise ResultsTableError(
@@ -63,8 +75,8 @@ def write_train_list(
     with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
         w = csv.writer(fh, delimiter="\t", lineterminator="\n")
         w.writerow(COLUMNS)
-        for row in zip(clips, tracks, sounds, videos, strict=True):
-            w.writerow([*map(str, row), _sha256(row[1])])
+        for clip, *files in zip(clips, tracks, sounds, videos, strict=True):
+            w.writerow([str(clip), *map(_portable, files), _sha256(files[0])])
 
 
 def read_train_list(path: PathLike, *, check: bool = True) -> TrainList:
