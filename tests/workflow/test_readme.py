@@ -8,7 +8,7 @@ the environment points a documented make variable at one (``PYTEST_ARGS=`` for `
 archives made here from ../shared's GRID files); the command line itself is the README's.
 ``make demo`` runs as it is, on config/config.yaml: the README's demo table is what it gives
 (bench/eval_tables.py --readme). The files a user would bring (``take1.mp4`` ...) are made from
-the demo clip.
+the demo clip (its first 6 s).
 """
 
 from __future__ import annotations
@@ -75,15 +75,17 @@ def _fresh_clone(dest: Path) -> Path:
 
 def _own_clips(clone: Path) -> None:
     """A user's recordings (made from the demo clip) and my.yaml, copied from config.yaml."""
-    from facedyn.io.media import read_video, write_video
+    from facedyn.io.media import Audio, read_video, write_video
 
     demo = clone / "data/demo"
-    shutil.copy(demo / "demo.mp4", clone / "take1.mp4")
-    shutil.copy(demo / "demo.mp4", clone / "take3.mp4")
-    shutil.copy(demo / "demo.wav", clone / "take2.wav")
     frames, info = read_video(demo / "demo.mp4")
-    write_video(clone / "take2.mov", frames, info.fps)
     x, rate = sf.read(demo / "demo.wav", dtype="float32")
+    # each take is the demo clip's first 6 s (its sound in the video, or beside it)
+    take, speech = frames[: round(6 * info.fps)], x[: 6 * rate]
+    write_video(clone / "take1.mp4", take, info.fps, audio=Audio(speech, rate))
+    shutil.copy(clone / "take1.mp4", clone / "take3.mp4")
+    sf.write(clone / "take2.wav", speech, rate)
+    write_video(clone / "take2.mov", take, info.fps)
     sf.write(clone / "new_speech.wav", x[len(x) // 2 :], rate)
     (clone / "my_clips.tsv").write_text(
         "clip\tvideo\taudio\ntake1\ttake1.mp4\t\ntake2\ttake2.mov\ttake2.wav\n"

@@ -186,6 +186,9 @@ def load_dataset(cfg, where):
         reference=reference,
         train=train,
         test=test,
+        # the clips whose tracked points are drawn: where a person looks (the reference,
+        # which every clip's points are registered to, and the test clips)
+        shown=[c for c in clips.index if c == reference or c in set(test)],
         split=split,
         sweep_grid=grid,
     )
@@ -425,7 +428,7 @@ def dataset_outputs(d):
         return [dataset_file(out, d.name) for out in outputs]
 
     outs = [
-        *clip_files("tracked_points", d, d.clips.index),
+        *clip_files("tracked_points", d, d.shown),
         *clip_files("speech_figure", d, d.test),
         *of(
             rules.summary_tables.output.model,

@@ -6,7 +6,7 @@ from facedyn.pipeline.track import track_clip
 
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 # output.stats (tracks.json) is written by Tracks.save beside each tracks.npz
-clips = list(zip(sm.input.videos, sm.output.tracks, sm.output.figures, strict=True))
+clips = list(zip(sm.input.videos, sm.output.tracks, sm.params.figures, strict=True))
 
 
 def track_one(clip):
