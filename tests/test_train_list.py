@@ -40,27 +40,14 @@ def test_paths_inside_the_working_folder_are_relative(tmp_path, clips, monkeypat
     assert got.sounds == [outside] * 3 and got.videos == ["a1/v.mp4"] * 3
 
 
-def test_a_track_changed_after_the_list_is_named(tmp_path, clips):
-    names, tracks = clips
-    out = tmp_path / "train.tsv"
-    write_train_list(names, tracks, tracks, tracks, out)
-    with open(tracks[1], "ab") as fh:
-        fh.write(b"x")
-    with pytest.raises(ResultsTableError, match=r"b2/tracks.npz \(clip b2\) changed after"):
-        read_train_list(out)
-    assert read_train_list(out, check=False).clips == names  # the check is what caught it
-    (tmp_path / "c3" / "tracks.npz").unlink()
-    write_train_list(names[:2], tracks[:2], tracks[:2], tracks[:2], out)
-    assert read_train_list(out).clips == names[:2]
-
-
 def test_a_missing_track_or_a_broken_list_says_to_rerun(tmp_path, clips):
     names, tracks = clips
     out = tmp_path / "train.tsv"
     write_train_list(names, tracks, tracks, tracks, out)
     (tmp_path / "a1" / "tracks.npz").unlink()
-    with pytest.raises(ResultsTableError, match=r"a1/tracks.npz \(clip a1\), which cannot be read"):
+    with pytest.raises(ResultsTableError, match=r"a1/tracks.npz \(clip a1\), which is not there"):
         read_train_list(out)
+    assert read_train_list(out, check=False).clips == names  # the check is what caught it
     with pytest.raises(ResultsTableError, match="cannot read the training list"):
         read_train_list(tmp_path / "nothing.tsv")
     bad = tmp_path / "bad.tsv"
@@ -68,7 +55,7 @@ def test_a_missing_track_or_a_broken_list_says_to_rerun(tmp_path, clips):
     with pytest.raises(ResultsTableError, match="is not a training list"):
         read_train_list(bad)
     bad.write_text("\t".join(COLUMNS) + "\na1\tx\n")
-    with pytest.raises(ResultsTableError, match="line 2 does not have 5 fields"):
+    with pytest.raises(ResultsTableError, match="line 2 does not have 4 fields"):
         read_train_list(bad)
     with pytest.raises(ResultsTableError, match="one tracks file, sound and video per clip"):
         write_train_list(names, tracks[:2], tracks, tracks, out)

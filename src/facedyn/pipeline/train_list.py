@@ -4,18 +4,16 @@ The fit, the baselines, the sweep points and every evaluation batch read all of 
 training clips. When each of them lists the clips' tracks, sounds and videos as its inputs, a
 dry run resolves every training file once per reader: on the 34-speaker config that was
 100 000 input files, most of the workflow's parse time. So one job per dataset lists them
-(tab-separated: clip, tracks, sound, video and the SHA-256 of the tracks) and the readers take
+(tab-separated: clip, tracks, sound, video) and the readers take
 that list as their one input. Snakemake still reruns everything downstream when a track or a
 source changes: the list's job has them as inputs, so it reruns and is newer than what was
-made from it. The readers check each track against its SHA-256, so a track rewritten behind
-the list's back (by hand, or a half-finished run) is an error that names it, never a silent
-mix of old and new.
+made from it. The list holds paths only (no digests: a track's file holds its tracking time,
+so two identical runs would differ), and its readers check that each track is there.
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,7 +24,7 @@ from facedyn.errors import ResultsTableError
 from facedyn.pipeline._common import PathLike
 
 #: The list's columns, in order.
-COLUMNS = ("clip", "tracks", "sound", "video", "tracks_sha256")
+COLUMNS = ("clip", "tracks", "sound", "video")
 
 
 @dataclass(frozen=True)
@@ -37,14 +35,6 @@ class TrainList:
     tracks: list[str]
     sounds: list[str]
     videos: list[str]
-
-
-def _sha256(path: PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _portable(path: PathLike) -> str:
@@ -76,18 +66,18 @@ def write_train_list(
         w = csv.writer(fh, delimiter="\t", lineterminator="\n")
         w.writerow(COLUMNS)
         for clip, *files in zip(clips, tracks, sounds, videos, strict=True):
-            w.writerow([str(clip), *map(_portable, files), _sha256(files[0])])
+            w.writerow([str(clip), *map(_portable, files)])
 
 
 def read_train_list(path: PathLike, *, check: bool = True) -> TrainList:
     """The training clips of a list written by :func:`write_train_list`.
 
-    With ``check`` (default), every tracks file must still have the SHA-256 the list holds.
+    With ``check`` (default), every tracks file it names must exist.
 
     Raises
     ------
     ResultsTableError
-        The list is missing, has other columns or no row, or a track changed after it.
+        The list is missing, has other columns or no row, or a track is not there.
     """
     p = Path(path)
     try:
@@ -111,21 +101,13 @@ def read_train_list(path: PathLike, *, check: bool = True) -> TrainList:
             "Snakemake (rule train_list)."
         )
     if check:
-        for clip, tracks, *_rest, digest in body:
-            try:
-                same = _sha256(tracks) == digest
-            except OSError as exc:
+        for clip, tracks, *_rest in body:
+            if not os.path.isfile(tracks):
                 raise ResultsTableError(
-                    f"the training list {p} names {tracks} (clip {clip}), which cannot be read "
-                    f"({exc.strerror}); rerun Snakemake to track it again."
-                ) from exc
-            if not same:
-                raise ResultsTableError(
-                    f"{tracks} (clip {clip}) changed after the training list {p} was made; "
-                    "rerun Snakemake, which makes the list again and everything read from it."
+                    f"the training list {p} names {tracks} (clip {clip}), which is not there; "
+                    "rerun Snakemake to track it again."
                 )
-    cols = list(zip(*body, strict=True))
-    return TrainList(*(list(c) for c in cols[:4]))
+    return TrainList(*(list(c) for c in zip(*body, strict=True)))
 
 
 def with_train_list(path: PathLike, fn, columns: Mapping[str, str], *args, **kwargs):
