@@ -175,6 +175,7 @@ def load_dataset(cfg, where):
         for (nd, ns, u) in points
     ]
     others = [c for c in clips.index if c != reference]
+    test_set = set(test)
     jobs = config["jobs"]
     return SimpleNamespace(
         name=cfg["dataset"],
@@ -188,7 +189,7 @@ def load_dataset(cfg, where):
         test=test,
         # the clips whose tracked points are drawn: where a person looks (the reference,
         # which every clip's points are registered to, and the test clips)
-        shown=[c for c in clips.index if c == reference or c in set(test)],
+        shown=[c for c in clips.index if c == reference or c in test_set],
         split=split,
         sweep_grid=grid,
     )

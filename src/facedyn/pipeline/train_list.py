@@ -2,10 +2,10 @@
 
 The fit, the baselines, the sweep points and every evaluation batch read all of a dataset's
 training clips. When each of them lists the clips' tracks, sounds and videos as its inputs, a
-dry run resolves every training file once per reader: on the 34-speaker config that was
-100 000 input files, most of the workflow's parse time. So one job per dataset lists them
-(tab-separated: clip, tracks, sound, video) and the readers take
-that list as their one input. Snakemake still reruns everything downstream when a track or a
+dry run resolves every training file once per reader: on the 34-speaker config that was most
+of its 100 000 input files, and looking up their producers was 43 % of the parse. So one job
+per dataset lists them (tab-separated: clip, tracks, sound, video) and the readers take that
+list as their one input. Snakemake still reruns everything downstream when a track or a
 source changes: the list's job has them as inputs, so it reruns and is newer than what was
 made from it. The list holds paths only (no digests: a track's file holds its tracking time,
 so two identical runs would differ), and its readers check that each track is there.
