@@ -59,6 +59,27 @@ def for_each_clip(
         fn(item)
 
 
+#: Face models read by this process, by (real path, mtime, size): see :func:`face_model`.
+_MODELS: dict[tuple[str, int, int], Any] = {}
+
+
+def face_model(path: PathLike):
+    """The face model at ``path``, read once per process (a batch job reads it for every clip:
+    0.5 s each for a GRID speaker's 20 MB model). A file rewritten since (another mtime or
+    size) is read again; only the last model read is kept."""
+    from facedyn.synthesis.synthesizer import load_face_model
+
+    try:
+        st = os.stat(path)
+    except OSError:
+        return load_face_model(path)  # its own message (ModelNotFoundError)
+    key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+    if key not in _MODELS:
+        _MODELS.clear()
+        _MODELS[key] = load_face_model(path)
+    return _MODELS[key]
+
+
 def write_json(path: PathLike, data: Mapping[str, Any]) -> None:
     """Write ``data`` as indented, key-sorted JSON (reruns give identical bytes)."""
     with atomic_path(path) as tmp:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from facedyn.evaluate.params import EvaluateParams
-from facedyn.pipeline._common import PathLike
+from facedyn.pipeline._common import PathLike, face_model
 from facedyn.pipeline._inputs import _present_model_points, _test_part
 
 
@@ -28,9 +28,8 @@ def render_test(
     from facedyn.figures.synthesis import plot_filmstrip
     from facedyn.io.media import read_video
     from facedyn.render.texture import render_video
-    from facedyn.synthesis.synthesizer import load_face_model
 
-    model = load_face_model(model_path)
+    model = face_model(model_path)
     tr, (a, b), audio = _test_part(model, tracks, sound, split)
     with np.load(trajectories, allow_pickle=False) as z:
         pts = z["points"][0].astype(np.float64)

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from facedyn.evaluate.split import SplitParams
-from facedyn.pipeline._common import PathLike, as_audio_params
+from facedyn.pipeline._common import PathLike, as_audio_params, face_model
 
 
 def audio_features_clip(
@@ -76,10 +76,9 @@ def speech_figure(
     from facedyn.figures.speech import plot_audio_features
     from facedyn.io.media import read_audio
     from facedyn.speech.features import AudioFeatures, frame_features, frame_periodograms
-    from facedyn.synthesis.synthesizer import load_face_model
     from facedyn.tracking.params import load_tracks
 
-    model = load_face_model(model_path)
+    model = face_model(model_path)
     audio = read_audio(sound)
     n = audio_frames(audio, model.fps, load_tracks(tracks).points.shape[0])
     ap = model.audio_params

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from facedyn.pipeline._common import PathLike
+from facedyn.pipeline._common import PathLike, face_model
 from facedyn.pipeline._inputs import _test_part
 from facedyn.synthesis.synthesizer import SynthesisParams
 
@@ -57,9 +57,9 @@ def synthesize_test(
     calibrated: bool = SynthesisParams.calibrated,
 ):
     """Synthesize the test part of a clip from its speech; write the trajectories (.npz)."""
-    from facedyn.synthesis.synthesizer import Synthesizer, load_face_model
+    from facedyn.synthesis.synthesizer import Synthesizer
 
-    model = load_face_model(model_path)
+    model = face_model(model_path)
     _, (a, b), audio = _test_part(model, tracks, sound, split)
     traj = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
         audio, samples, n_frames=b - a, progress=True
