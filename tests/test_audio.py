@@ -384,3 +384,20 @@ def test_streaming_logmel_equals_batch_and_mfcc_cannot_stream(rate, rng):
     np.testing.assert_allclose(out, A.frame_features(x, rate, FPS, out.shape[0], p), atol=1e-8)
     with pytest.raises(AudioFeatureError, match="cannot be streamed"):
         A.StreamingPeriodogram(rate, FPS, params=AudioParams(features="mfcc"))
+
+
+@pytest.mark.parametrize("features", ["periodogram", "logmel", "mfcc"])
+@pytest.mark.parametrize("rate", [16000, 22050, 44100, 50000])
+def test_features_from_the_analysis_audio_are_exactly_the_features(features, rate, rng):
+    """The fit resamples each sound once (analysis_audio) for all the leads it tries: the
+    features must be bit-identical to those of the sound at its own rate, stereo included."""
+    from facedyn.speech.features import ANALYSIS_RATE, AudioParams, analysis_audio, frame_features
+
+    x = (rng.standard_normal((int(2.1 * rate), 2)) * 0.1).astype(np.float32)
+    params = AudioParams(features=features)
+    x16 = analysis_audio(x, rate)
+    assert x16.ndim == 1 and abs(x16.size / ANALYSIS_RATE - x.shape[0] / rate) < 1e-3
+    for lead in (0.0, 40.0, 280.0):
+        want = frame_features(x, rate, 25.0, 50, params, lead)
+        got = frame_features(x16, ANALYSIS_RATE, 25.0, 50, params, lead)
+        np.testing.assert_array_equal(got, want)

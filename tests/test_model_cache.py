@@ -59,5 +59,5 @@ def test_another_model_replaces_the_cached_one(tmp_path, reads):
 
 def test_a_missing_model_is_the_loaders_error(tmp_path, monkeypatch):
     monkeypatch.setattr(_common, "_MODELS", {})
-    with pytest.raises(ModelNotFoundError, match="nothing.npz"):
+    with pytest.raises(ModelNotFoundError, match=r"nothing\.npz"):
         _common.face_model(tmp_path / "nothing.npz")

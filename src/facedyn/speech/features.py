@@ -90,6 +90,7 @@ __all__ = [
     "AudioPCA",
     "AudioParams",
     "StreamingPeriodogram",
+    "analysis_audio",
     "estimate_lead",
     "extract_features",
     "feature_dim",
@@ -233,6 +234,17 @@ def _resample(x: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
     if up == down:
         return x
     return resample_poly(x, up, down)
+
+
+def analysis_audio(samples: ArrayLike, rate: float) -> NDArray[np.float64]:
+    """The mono audio at :data:`ANALYSIS_RATE` that every feature is computed from.
+
+    ``frame_features(analysis_audio(x, rate), ANALYSIS_RATE, ...)`` equals
+    ``frame_features(x, rate, ...)`` exactly; a caller that computes the features of one
+    sound at many leads (the fit's look-ahead search) resamples it once this way.
+    """
+    _check_positive(rate=rate)
+    return _resample(_to_mono(samples), rate)
 
 
 def _check_duration(n_samples: int, rate: float, fps: float, n_frames: int) -> None:

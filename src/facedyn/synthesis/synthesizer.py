@@ -57,9 +57,11 @@ from facedyn.io.media import Audio
 from facedyn.io.modelfile import FacedynModel, load_model, register_component, save_model
 from facedyn.render.texture import TextureRenderer, triangulate
 from facedyn.speech.features import (
+    ANALYSIS_RATE,
     AudioParams,
     AudioPCA,
     StreamingPeriodogram,
+    analysis_audio,
     frame_features,
     project,
 )
@@ -630,6 +632,8 @@ def fit_face_model(
 
     # speech: features at a lead, their basis; the look-ahead, horizon and n_det by CV
     feature_cache: dict[tuple[int, float], NDArray[np.float64]] = {}
+    # each clip's sound resampled once for all the leads tried (the features are identical)
+    sound_cache: dict[int, NDArray[np.float64]] = {}
 
     def features_at(lead_ms: float) -> list[NDArray[np.float64]]:
         out = []
@@ -639,8 +643,10 @@ def fit_face_model(
                 c = clips[q.clip]
                 # the frames this clip trains on (a sound a little shorter than the video is fine)
                 n = max(r.stop for r in seqs if r.clip == q.clip)
+                if q.clip not in sound_cache:
+                    sound_cache[q.clip] = analysis_audio(c.audio.samples, c.audio.rate)
                 feature_cache[key] = frame_features(
-                    c.audio.samples, c.audio.rate, fps, n, audio_params, float(lead_ms)
+                    sound_cache[q.clip], ANALYSIS_RATE, fps, n, audio_params, float(lead_ms)
                 )
             out.append(feature_cache[key][q.start : q.stop])
         return out
