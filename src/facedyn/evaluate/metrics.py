@@ -642,7 +642,7 @@ def diversity(samples: ArrayLike) -> float:
     """
     s = as_array(samples, "samples", ("n_samples", "n_frames", "n_points", 2))
     d = s - s.mean(axis=0, keepdims=True)
-    return float(np.mean(np.sqrt(np.mean(np.sum(d**2, axis=3), axis=(0, 2)))))
+    return float(np.mean(np.sqrt(np.mean(_squared_norm(d), axis=(0, 2)))))
 
 
 def increment_kurtosis(points: ArrayLike, mask: ArrayLike | None = None) -> float:
@@ -672,6 +672,14 @@ def increment_kurtosis(points: ArrayLike, mask: ArrayLike | None = None) -> floa
 
 
 # ----------------------------------------------------------------- one value per sample
+def _squared_norm(d: NDArray) -> NDArray[np.float64]:
+    """``||d||^2`` over the last axis of length 2 (x, y): exactly ``np.sum(d**2, axis=-1)``
+    (numpy reduces a length-2 axis as ``x^2 + y^2`` too), without the reduction machinery
+    over a 2-long axis that took most of the time of the per-sample metrics."""
+    x, y = d[..., 0], d[..., 1]
+    return x * x + y * y
+
+
 # The metrics above for S motions at once, for the scoring of sampled methods: ``t`` is the
 # truth with its unscored samples 0 (T, l, 2), ``s`` the motions (S, T, l, 2), finite, ``m``
 # the mask (T, l) and ``idx`` checked point indices; the callers check them (the functions
@@ -681,7 +689,7 @@ def rmse_each(t: NDArray, s: NDArray, m: NDArray) -> NDArray[np.float64]:
     """:func:`rmse_px` of each of ``S`` motions."""
     if not m.any():
         raise _no_samples("rmse_px")
-    return np.sqrt(np.mean(np.sum((t - s) ** 2, axis=3)[:, m], axis=1))
+    return np.sqrt(np.mean(_squared_norm(t - s)[:, m], axis=1))
 
 
 def lmd_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> NDArray[np.float64]:
@@ -689,7 +697,7 @@ def lmd_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> NDArray[np.flo
     mm = m[:, idx]
     if not mm.any():
         raise _no_samples("lmd")
-    return np.mean(np.linalg.norm(t[:, idx] - s[:, :, idx], axis=3)[:, mm], axis=1)
+    return np.mean(np.sqrt(_squared_norm(t[:, idx] - s[:, :, idx]))[:, mm], axis=1)
 
 
 def lip_vertex_error_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> NDArray:
@@ -698,7 +706,7 @@ def lip_vertex_error_each(t: NDArray, s: NDArray, idx: NDArray, m: NDArray) -> N
     rows = mm.any(axis=1)
     if not rows.any():
         raise _no_samples("lip_vertex_error")
-    err = np.where(mm, np.sum((t[:, idx] - s[:, :, idx]) ** 2, axis=3), -np.inf)
+    err = np.where(mm, _squared_norm(t[:, idx] - s[:, :, idx]), -np.inf)
     return np.mean(np.max(err[:, rows], axis=2), axis=1)
 
 
@@ -710,7 +718,7 @@ def velocity_error_each(t: NDArray, s: NDArray, m: NDArray) -> NDArray[np.float6
     if not sm.any():
         raise _no_samples("velocity_error")
     d = np.diff(t, axis=0) - np.diff(s, axis=1)
-    return np.sqrt(np.mean(np.sum(d**2, axis=3)[:, sm], axis=1))
+    return np.sqrt(np.mean(_squared_norm(d)[:, sm], axis=1))
 
 
 def increment_kurtosis_each(p: NDArray, m: NDArray) -> NDArray[np.float64]:
