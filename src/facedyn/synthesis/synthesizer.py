@@ -632,8 +632,9 @@ def fit_face_model(
 
     # speech: features at a lead, their basis; the look-ahead, horizon and n_det by CV
     feature_cache: dict[tuple[int, float], NDArray[np.float64]] = {}
-    # each clip's sound resampled once for all the leads tried (the features are identical)
-    sound_cache: dict[int, NDArray[np.float64]] = {}
+    # the leads the look-ahead search tries (it scores every one): a clip's features at all of
+    # them come from one resampling of its sound (identical features; the sound is not kept)
+    search_leads: list[float] = []
 
     def features_at(lead_ms: float) -> list[NDArray[np.float64]]:
         out = []
@@ -643,11 +644,12 @@ def fit_face_model(
                 c = clips[q.clip]
                 # the frames this clip trains on (a sound a little shorter than the video is fine)
                 n = max(r.stop for r in seqs if r.clip == q.clip)
-                if q.clip not in sound_cache:
-                    sound_cache[q.clip] = analysis_audio(c.audio.samples, c.audio.rate)
-                feature_cache[key] = frame_features(
-                    sound_cache[q.clip], ANALYSIS_RATE, fps, n, audio_params, float(lead_ms)
-                )
+                x = analysis_audio(c.audio.samples, c.audio.rate)
+                for lead in dict.fromkeys([float(lead_ms), *search_leads]):
+                    if (q.clip, lead) not in feature_cache:
+                        feature_cache[(q.clip, lead)] = frame_features(
+                            x, ANALYSIS_RATE, fps, n, audio_params, lead
+                        )
             out.append(feature_cache[key][q.start : q.stop])
         return out
 
@@ -669,6 +671,7 @@ def fit_face_model(
             if params.horizon is not None
             else _horizons(params, fps, ys, audio_params.u_dim)
         )
+        search_leads[:] = [float(v) for v in leads]
         choice = choose_lookahead(
             inputs_at,
             ys,
@@ -702,6 +705,10 @@ def fit_face_model(
         lead = float(audio_params.lead_ms)
     lead_estimated = choice is not None and audio_params.lead_ms is None
     Ps = features_at(lead)
+    # the search is over: its features at the other leads go (GRID s1: 10 leads x 200
+    # clips x 256 coefficients, 300 MB)
+    for key in [k for k in feature_cache if k[1] != float(lead)]:
+        del feature_cache[key]
     basis = AudioPCA(n_components=audio_params.u_dim).fit(np.concatenate(Ps))
     us = [basis.transform(P) for P in Ps]
     _log(progress, f"speech basis: u_dim = {audio_params.u_dim}, lead {lead:.1f} ms")
