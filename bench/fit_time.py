@@ -15,16 +15,15 @@ the one in that folder, but for ``fit_seconds``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import resource
-import sys
 import time
 from pathlib import Path
 
+from _peer import REPO, grid_run, peer_args
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _config() -> dict:
@@ -69,19 +68,14 @@ def _same_model(a: Path, b: Path) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--src", type=Path, default=REPO / "src", help="the package's source tree")
-    p.add_argument("--out", type=Path, required=True, help="folder for model.npz and model.json")
-    p.add_argument("--compare", type=Path, help="a folder with the model of another run")
-    args = p.parse_args()
-    sys.path.insert(0, str(args.src.resolve()))
+    args = peer_args(
+        __doc__, "folder for model.npz and model.json", "a folder with the model of another run"
+    )
     import pandas as pd
 
     from facedyn.pipeline.fit import fit_dataset
 
-    root = REPO / "results" / "grid_s1"
-    if not (root / "train.tsv").is_file():
-        sys.exit("results/grid_s1 is not complete: run config/grid.yaml first (README, Speed).")
+    root = grid_run()
     train = pd.read_csv(root / "train.tsv", sep="\t")  # older trees lack the list's reader
     cfg = _config()
     args.out.mkdir(parents=True, exist_ok=True)

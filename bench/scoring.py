@@ -14,32 +14,27 @@ that folder.
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 import time
-from pathlib import Path
+
+from _peer import REPO, grid_run, peer_args
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-REPO = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--src", type=Path, default=REPO / "src", help="the package's source tree")
-    p.add_argument("--out", type=Path, required=True, help="folder for the metric tables")
-    p.add_argument("--clips", type=int, default=4, help="test clips scored (default 4)")
-    p.add_argument("--compare", type=Path, help="a folder of tables written by another run")
-    args = p.parse_args()
-    sys.path.insert(0, str(args.src.resolve()))
+    args = peer_args(
+        __doc__,
+        "folder for the metric tables",
+        "a folder of tables written by another run",
+        lambda p: p.add_argument("--clips", type=int, default=4, help="test clips scored"),
+    )
     import pandas as pd
     import yaml
 
     from facedyn.pipeline.evaluate import evaluate_clips
 
-    root = REPO / "results" / "grid_s1"
-    if not (root / "train.tsv").is_file():
-        sys.exit("results/grid_s1 is not complete: run config/grid.yaml first (README, Speed).")
+    root = grid_run()
     cfg = yaml.safe_load((REPO / "config" / "grid.yaml").read_text())
     table = pd.read_csv(REPO / cfg["clips"], sep="\t")
     test = list(table["clip"][table["role"] == "test"])[: args.clips]
