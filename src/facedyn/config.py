@@ -74,8 +74,8 @@ def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def load_schema(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a JSON Schema written in YAML (with libyaml where PyYAML has it: the config
-    schema takes 77 ms in pure Python, 9 ms so, on every parse and command)."""
+    """Read a JSON Schema written in YAML (with libyaml where PyYAML has it: about ten times
+    faster for the config schema, read on every parse and command; README "Speed")."""
     with open(path, encoding="utf-8") as fh:
         return yaml.load(fh, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 

@@ -38,7 +38,7 @@ def validator(name):
     """The validator of ``workflow/schemas/{name}``, read and built once per parse."""
     if name not in _VALIDATORS:
         with workflow.sourcecache.open(RULES_DIR.join(f"../schemas/{name}")) as fh:
-            # libyaml where PyYAML has it: 9 ms instead of 77 for the config schema
+            # libyaml where PyYAML has it: about ten times faster (README "Speed")
             schema = yaml.load(fh, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
         _VALIDATORS[name] = _defaults_filled(jsonschema.Draft202012Validator)(schema)
     return _VALIDATORS[name]
