@@ -1,6 +1,6 @@
-"""What the A/B benches share (bench/scoring.py, bench/fit_time.py): the package of this
-checkout or of another source tree (the peer: an older commit's ``src``, from a
-``git worktree``), run on the finished config/grid.yaml run in results/grid_s1.
+"""What the A/B benches share (bench/scoring.py, bench/fit_time.py, bench/sweep_time.py):
+the package of this checkout or of another source tree (the peer: an older commit's ``src``,
+from a ``git worktree``), run on the finished config/grid.yaml run in results/grid_s1.
 
 Imports nothing numeric, so that a script can set ``OMP_NUM_THREADS`` before numpy loads.
 """
@@ -40,3 +40,17 @@ def grid_run() -> Path:
     if not (root / "train.tsv").is_file():
         sys.exit("results/grid_s1 is not complete: run config/grid.yaml first (README, Speed).")
     return root
+
+
+def grid_config() -> dict:
+    """config/config.yaml with config/grid.yaml laid over it, section by section (what the
+    workflow's jobs read for GRID s1)."""
+    import yaml
+
+    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    for key, value in yaml.safe_load((REPO / "config" / "grid.yaml").read_text()).items():
+        if isinstance(value, dict):
+            cfg.setdefault(key, {}).update(value)
+        else:
+            cfg[key] = value
+    return cfg

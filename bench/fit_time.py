@@ -21,21 +21,9 @@ import resource
 import time
 from pathlib import Path
 
-from _peer import REPO, grid_run, peer_args
+from _peer import REPO, grid_config, grid_run, peer_args
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def _config() -> dict:
-    import yaml
-
-    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
-    for key, value in yaml.safe_load((REPO / "config" / "grid.yaml").read_text()).items():
-        if isinstance(value, dict):
-            cfg.setdefault(key, {}).update(value)
-        else:
-            cfg[key] = value
-    return cfg
 
 
 def _strip(obj):
@@ -77,7 +65,7 @@ def main() -> None:
 
     root = grid_run()
     train = pd.read_csv(root / "train.tsv", sep="\t")  # older trees lack the list's reader
-    cfg = _config()
+    cfg = grid_config()
     args.out.mkdir(parents=True, exist_ok=True)
     os.chdir(REPO)  # the training list's paths are relative to the run's folder
     t0, c0 = time.perf_counter(), time.process_time()

@@ -11,9 +11,11 @@ from facedyn.evaluate.metrics import rmse_px
 from facedyn.evaluate.protocol import (
     COLUMNS,
     METHODS,
+    MODES,
     evaluate_split,
     fit_baselines,
     half_split_units,
+    split_table,
 )
 
 
@@ -35,6 +37,64 @@ def test_evaluate_split_table_has_every_method_and_is_finite(split):
     for method, notes in split.result.meta["undefined"].items():
         nan_cols = [c for c in COLUMNS if np.isnan(float(row.loc[method, c]))]
         assert all(any(n.startswith(c) for n in notes) for c in nan_cols), (method, nan_cols)
+
+
+@pytest.mark.parametrize(
+    "columns",
+    [
+        COLUMNS[2:],  # every column
+        ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtosis_gap"),
+        ("kurtosis_gap",),  # needs increment_kurtosis, which is not asked for
+        ("rmse_norm", "av_peak_corr", "lsd_aperture_db", "pit_deviation"),
+        ("energy_score_motion", "coverage_90", "variogram_score", "w1_velocity_px"),
+    ],
+)
+def test_split_table_gives_the_columns_of_evaluate_split_bit_for_bit(split, columns):
+    methods = ("truth", *MODES)
+    tab = split_table(
+        split.model, split.train, split.part, columns, split.params, split.seed, methods=methods
+    )
+    asked = {"samples", "scored_frames", *columns}
+    assert list(tab.columns) == ["method", *(c for c in COLUMNS if c in asked)]  # in order
+    assert list(tab["method"]) == list(methods)
+    full = split.result.table.set_index("method").loc[list(methods), tab.columns[1:]]
+    got = tab.set_index("method")
+    # the same values, NaN where evaluate_split has NaN (the deterministic mode's PIT)
+    assert got.equals(full), (got - full).abs().max()
+
+
+def test_one_unit_of_every_frame_scores_as_the_part(split):
+    # a split into clips: each test clip is one unit, whose rows are the part's own
+    from dataclasses import replace
+
+    from facedyn.evaluate import protocol
+
+    T = split.part.points.shape[0]
+    part = replace(split.part, units=[(0, T)])
+    ev = evaluate_split(split.model, split.train, part, split.params, seed=split.seed)
+    unit = ev.units.drop(columns=["unit", "start", "stop"]).reset_index(drop=True)
+    assert unit.equals(ev.table) and list(ev.units["stop"].unique()) == [T]
+    # ... and they are what scoring the unit on its own gives (the old way, column by column)
+    samples = {m: np.asarray(ev.synth[m])[None] for m in ("deterministic",)}
+    tep, mask, smp, ctx, lm, _ = protocol._scoring_inputs(
+        samples,
+        split.train,
+        part,
+        fps=split.fps,
+        window_ms=40.0,
+        params=split.params,
+        seed=split.seed,
+        n_mouth=8,
+        start=0,
+    )
+    rows, _, _ = protocol._score_unit(tep, mask, smp, lm, ctx)
+    got = ev.units.set_index("method").loc["deterministic", list(COLUMNS)]
+    assert np.allclose(got.to_numpy(float), [rows[0][c] for c in COLUMNS], equal_nan=True)
+
+
+def test_split_table_names_unknown_columns_and_methods(split):
+    with pytest.raises(ValueError, match=r"unknown columns \['rmse'\] and methods \['arx'\]"):
+        split_table(split.model, split.train, split.part, ("rmse",), methods=("arx",))
 
 
 def test_filled_samples_and_frames_outside_segments_are_excluded_and_counted(split):

@@ -112,11 +112,20 @@ def test_mouth_choice_follows_the_training_points(rng):
     base = rest + 0.1 * rng.standard_normal((50, 10, 2))
     moving = base.copy()
     moving[:, 7:, 1] += 2.0 * rng.standard_normal((50, 3))  # 7, 8, 9 move most
-    first = protocol._mouth_choice([moving], 3, None)
+
+    def training(points):
+        return protocol.TrainingSet(u=None, points=[points], groups=[0])
+
+    kept = training(moving)
+    first = protocol._mouth_choice(kept, 3, None)
     assert list(first[0]) == [7, 8, 9]
     other = base.copy()
     other[:, 5:8, 1] += 2.0 * rng.standard_normal((50, 3))  # now 5, 6, 7
-    second = protocol._mouth_choice([other], 3, None)
-    assert list(second[0]) == [5, 6, 7]  # a new training set is not served the cached one
-    again = protocol._mouth_choice([moving], 3, None)
+    second = protocol._mouth_choice(training(other), 3, None)
+    assert list(second[0]) == [5, 6, 7]  # a new training set is not served the kept one
+    again = protocol._mouth_choice(kept, 3, None)
     assert list(again[0]) == [7, 8, 9] and again[2] == first[2]
+    first[0][:] = 0  # the caller's copy: what the set keeps does not change
+    assert list(protocol._mouth_choice(kept, 3, None)[0]) == [7, 8, 9]
+    two = protocol._mouth_choice(kept, 2, None)[0]  # another number: chosen, not the kept 3
+    assert len(two) == 2 and set(two) <= {7, 8, 9}

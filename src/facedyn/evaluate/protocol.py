@@ -29,7 +29,6 @@ by Speech", ECCV 2004, section 6 (cross-validation, Fig. 3).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -100,6 +99,9 @@ METHODS = (
     "gaussian",
     "full",
 )
+#: The model's synthesis modes (eq. 3): innovations 0, Gaussian, or ``D v`` with the ICA
+#: densities.
+MODES = ("deterministic", "gaussian", "full")
 #: Columns of :attr:`Evaluation.table` after ``method``.
 COLUMNS = (
     "samples",
@@ -164,6 +166,9 @@ class TrainingSet:
     u: list[NDArray[np.float64]] | None
     points: list[NDArray[np.float64]]
     groups: list[int]
+    #: What the scoring takes from the training points (checked once, the mouth choice per
+    #: number of points), kept for every test clip and protocol scored against this set.
+    _scoring: dict[Any, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.points)
@@ -370,6 +375,10 @@ def _velocity_spectrum(pts: NDArray, mask: NDArray, fps: float, nperseg: int):
     return f, p
 
 
+#: The audio-visual offset columns, from one offset search per sample.
+_AV_COLUMNS = ("av_offset_frames", "av_offset_ms", "av_peak_corr")
+
+
 def _score_unit(
     truth: NDArray,
     mask: NDArray,
@@ -378,17 +387,34 @@ def _score_unit(
     ctx: _Context,
     *,
     keep_details: bool = False,
+    columns: frozenset[str] | None = None,
 ) -> tuple[list[dict[str, float]], dict[str, list[str]], dict[str, Any]]:
-    """Every column of every method on one stretch of test frames."""
+    """The columns of every method on one stretch of test frames: all of :data:`COLUMNS`,
+    or those in ``columns`` (with ``samples`` and ``scored_frames``; a column's value does not
+    depend on which others are scored)."""
+    want = frozenset(COLUMNS) if columns is None else frozenset(columns) | set(COLUMNS[:2])
+
+    def need(*cols: str) -> bool:
+        return not want.isdisjoint(cols)
+
     T = truth.shape[0]
     nperseg = ctx.nperseg
     filled = np.where(mask[:, :, None], np.nan_to_num(truth), 0.0)
-    filled_motion = remove_time_mean(filled, mask)
-    ap_ok = ctx.aperture_frames(mask)
-    ap_truth = ctx.aperture(filled, mask)
-    f_ap, psd_ap_truth = _aperture_spectrum(np.nan_to_num(ap_truth), ap_ok, ctx.fps, nperseg)
-    f_v, psd_v_truth = _velocity_spectrum(filled[None], mask, ctx.fps, nperseg)
-    k_truth = increment_kurtosis(filled, mask) if T >= 3 else math.nan
+    motion = need("rmse_motion_px", "energy_score_motion")
+    filled_motion = remove_time_mean(filled, mask) if motion else None
+    per_sample_aperture = keep_details or need(
+        "aperture_corr", "aperture_corr_landmarks", "lsd_aperture_db", *_AV_COLUMNS
+    )
+    if per_sample_aperture:
+        ap_ok = ctx.aperture_frames(mask)
+        ap_truth = ctx.aperture(filled, mask)
+    f_ap = psd_ap_truth = None
+    if need("lsd_aperture_db") or keep_details:
+        f_ap, psd_ap_truth = _aperture_spectrum(np.nan_to_num(ap_truth), ap_ok, ctx.fps, nperseg)
+    if need("lsd_velocity_db") or keep_details:
+        f_v, psd_v_truth = _velocity_spectrum(filled[None], mask, ctx.fps, nperseg)
+    if need("kurtosis_gap"):
+        k_truth = increment_kurtosis(filled, mask) if T >= 3 else math.nan
     max_lag = max(1, min(round(0.2 * ctx.fps), T // 4))
     rows, undefined = [], {}
     details: dict[str, Any] = {"freqs": f_ap, "aperture": {}, "velocity": {}, "pit": {}}
@@ -396,96 +422,109 @@ def _score_unit(
     for name, smp in samples.items():
         notes: list[str] = []
         S = smp.shape[0]
-        per: dict[str, list[float]] = {
-            k: []
-            for k in (
-                "rmse_px",
-                "rmse_motion_px",
-                "lmd_px",
-                "lve_px2",
-                "velocity_error_px",
-                "aperture_corr",
-                "aperture_corr_landmarks",
-                "increment_kurtosis",
-                "av_offset_frames",
-                "av_offset_ms",
-                "av_peak_corr",
-            )
-        }
-        aps = []
+        per: dict[str, list[float]] = {}
         smp = scores._inputs(filled, smp, mask)[1]  # checked once; the kernels trust it
-        smp_motion = remove_time_mean(smp, mask)
+        smp_motion = remove_time_mean(smp, mask) if motion else None
         # the metrics of each sample, all samples at once
-        per["rmse_px"] = list(rmse_each(filled, smp, mask))
-        per["rmse_motion_px"] = list(rmse_each(filled_motion, smp_motion, mask))
-        per["lmd_px"] = list(lmd_each(filled, smp, ctx.mouth_idx, mask))
-        per["lve_px2"] = list(lip_vertex_error_each(filled, smp, ctx.mouth_idx, mask))
-        per["velocity_error_px"] = (
-            list(velocity_error_each(filled, smp, mask))
-            if T >= 2 and step_mask(mask).any()
-            else [math.nan] * S
-        )
-        per["increment_kurtosis"] = (
-            list(increment_kurtosis_each(np.where(mask[:, :, None], smp, 0.0), mask))
-            if T >= 3
-            else [math.nan] * S
-        )
-        for s in smp:
-            # a method's own aperture (every lip point, every frame), compared on the frames
-            # where the truth's is defined; the truth's from the lip points it measured
-            own = ap_truth if name == "truth" else ctx.aperture(s)
-            ap = np.where(ap_ok, own, np.nan)
-            aps.append(ap)
-            per["aperture_corr"].append(series_correlation(ap_truth, ap))
-            per["aperture_corr_landmarks"].append(
-                series_correlation(lm_open, ap) if lm_open is not None else math.nan
+        if need("rmse_px", "rmse_norm"):
+            per["rmse_px"] = list(rmse_each(filled, smp, mask))
+        if need("rmse_motion_px"):
+            per["rmse_motion_px"] = list(rmse_each(filled_motion, smp_motion, mask))
+        if need("lmd_px"):
+            per["lmd_px"] = list(lmd_each(filled, smp, ctx.mouth_idx, mask))
+        if need("lve_px2"):
+            per["lve_px2"] = list(lip_vertex_error_each(filled, smp, ctx.mouth_idx, mask))
+        if need("velocity_error_px"):
+            per["velocity_error_px"] = (
+                list(velocity_error_each(filled, smp, mask))
+                if T >= 2 and step_mask(mask).any()
+                else [math.nan] * S
             )
-            series = own  # the synthesized motion has every point on every frame
-            try:
-                if not np.all(np.isfinite(series)):
-                    raise InvalidSignalError("aperture undefined on some frames")
-                off = av_offset(series, ctx.env, ctx.fps, max_lag)
-                vals = (float(off.lag_frames), off.lag_ms, off.peak_correlation)
-            except InvalidSignalError:
-                vals = (math.nan, math.nan, math.nan)
-            for c, v in zip(
-                ("av_offset_frames", "av_offset_ms", "av_peak_corr"), vals, strict=True
-            ):
-                per[c].append(v)
+        if need("increment_kurtosis", "kurtosis_gap"):
+            per["increment_kurtosis"] = (
+                list(increment_kurtosis_each(np.where(mask[:, :, None], smp, 0.0), mask))
+                if T >= 3
+                else [math.nan] * S
+            )
+        aps = []
+        if per_sample_aperture:
+            offsets = need(*_AV_COLUMNS)  # one search gives the three
+            for c in ("aperture_corr", "aperture_corr_landmarks", *_AV_COLUMNS):
+                if c in want or (offsets and c in _AV_COLUMNS):
+                    per[c] = []
+            for s in smp:
+                # a method's own aperture (every lip point, every frame), compared on the
+                # frames where the truth's is defined; the truth's from the lip points it
+                # measured
+                own = ap_truth if name == "truth" else ctx.aperture(s)
+                ap = np.where(ap_ok, own, np.nan)
+                aps.append(ap)
+                if "aperture_corr" in per:
+                    per["aperture_corr"].append(series_correlation(ap_truth, ap))
+                if "aperture_corr_landmarks" in per:
+                    per["aperture_corr_landmarks"].append(
+                        series_correlation(lm_open, ap) if lm_open is not None else math.nan
+                    )
+                if not offsets:
+                    continue
+                series = own  # the synthesized motion has every point on every frame
+                try:
+                    if not np.all(np.isfinite(series)):
+                        raise InvalidSignalError("aperture undefined on some frames")
+                    off = av_offset(series, ctx.env, ctx.fps, max_lag)
+                    vals = (float(off.lag_frames), off.lag_ms, off.peak_correlation)
+                except InvalidSignalError:
+                    vals = (math.nan, math.nan, math.nan)
+                for c, v in zip(_AV_COLUMNS, vals, strict=True):
+                    per[c].append(v)
         out: dict[str, float] = {"samples": int(S), "scored_frames": scored_frames}
         for c, v in per.items():
             arr = np.asarray(v, dtype=np.float64)
             out[c] = math.nan if np.any(np.isnan(arr)) else float(arr.mean())
-        out["rmse_norm"] = out["rmse_px"] / ctx.width
-        es = scores.energy_score(filled, smp, mask)
-        out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
-        es = scores.energy_score(filled_motion, smp_motion, mask)
-        out["energy_score_motion"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
-        vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
-        out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
-        out["coverage_50"], out["coverage_90"] = scores.interval_coverages(
-            filled, smp, [0.5, 0.9], mask
-        )
-        if S > 1:
-            counts = scores.pit_histogram(scores.pit_values(filled, smp, mask, seed=ctx.seed))
-            out["pit_deviation"] = scores.pit_deviation(counts)
-            details["pit"][name] = counts
-        else:
-            out["pit_deviation"] = math.nan
-        _, psd_ap = _aperture_spectrum(
-            np.nan_to_num(np.stack(aps))[:, :, None], ap_ok, ctx.fps, nperseg
-        )
-        _, psd_v = _velocity_spectrum(smp, mask, ctx.fps, nperseg)
-        out["lsd_aperture_db"] = scores.log_spectral_distance(psd_ap_truth, psd_ap)
-        out["lsd_velocity_db"] = scores.log_spectral_distance(psd_v_truth, psd_v)
-        out["w1_velocity_px"] = scores.velocity_wasserstein(filled, smp, mask)
-        out["kurtosis_gap"] = abs(out["increment_kurtosis"] - k_truth)
-        out["diversity_px"] = diversity(smp)
+        if need("rmse_norm"):
+            out["rmse_norm"] = out["rmse_px"] / ctx.width
+        if need("energy_score"):
+            es = scores.energy_score(filled, smp, mask)
+            out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
+        if need("energy_score_motion"):
+            es = scores.energy_score(filled_motion, smp_motion, mask)
+            out["energy_score_motion"] = (
+                float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
+            )
+        if need("variogram_score"):
+            vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
+            out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
+        if need("coverage_50", "coverage_90"):
+            out["coverage_50"], out["coverage_90"] = scores.interval_coverages(
+                filled, smp, [0.5, 0.9], mask
+            )
+        if need("pit_deviation"):
+            if S > 1:
+                counts = scores.pit_histogram(scores.pit_values(filled, smp, mask, seed=ctx.seed))
+                out["pit_deviation"] = scores.pit_deviation(counts)
+                details["pit"][name] = counts
+            else:
+                out["pit_deviation"] = math.nan
+        if need("lsd_aperture_db") or keep_details:
+            _, psd_ap = _aperture_spectrum(
+                np.nan_to_num(np.stack(aps))[:, :, None], ap_ok, ctx.fps, nperseg
+            )
+            out["lsd_aperture_db"] = scores.log_spectral_distance(psd_ap_truth, psd_ap)
+        if need("lsd_velocity_db") or keep_details:
+            _, psd_v = _velocity_spectrum(smp, mask, ctx.fps, nperseg)
+            out["lsd_velocity_db"] = scores.log_spectral_distance(psd_v_truth, psd_v)
+        if need("w1_velocity_px"):
+            out["w1_velocity_px"] = scores.velocity_wasserstein(filled, smp, mask)
+        if need("kurtosis_gap"):
+            out["kurtosis_gap"] = abs(out["increment_kurtosis"] - k_truth)
+        if need("diversity_px"):
+            out["diversity_px"] = diversity(smp)
         if keep_details:
             details["aperture"][name] = psd_ap
             details["velocity"][name] = psd_v
             details["freqs_velocity"] = f_v
-        notes += [f"{c}: {_why(c)}" for c in COLUMNS if math.isnan(out[c])]
+        out = {c: out[c] for c in COLUMNS if c in want}
+        notes += [f"{c}: {_why(c)}" for c, v in out.items() if math.isnan(v)]
         rows.append({"method": name, **out})
         if notes:
             undefined[name] = notes
@@ -626,30 +665,12 @@ def evaluate_split(
     with innovations 0, Gaussian of the innovation covariance, or ``D v`` with the ICA
     densities (eq. 10). Test ``u`` is ``Synthesizer.speech_input(test.audio, n_frames=T)``.
     """
-    from facedyn.synthesis.synthesizer import Synthesizer
-
-    tep, mask, trp = _checked(model.n_points, train, test)
-    S = int(params.samples)
-    T = tep.shape[0]
-    test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
-    if include_baselines:
-        fitted, skipped = baselines or fit_baselines(model, train, params)
-        skipped = dict(skipped)
-    else:
-        fitted, skipped = {}, {"baselines": "include_baselines=False"}
-    samples: dict[str, NDArray[np.float64]] = {
-        "truth": np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)[None]
-    }
-    samples.update(_baseline_samples(model, fitted, test_u, S, seed, skipped))
-    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
-        tra = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
-            test.audio, ns, n_frames=T
-        )
-        samples[mode] = np.asarray(tra.points, dtype=np.float64)
-    samples = {m: samples[m] for m in METHODS if m in samples}
+    samples, fitted, skipped = _split_samples(
+        model, train, test, params, seed, include_baselines, baselines, calibrated
+    )
     ev = score_methods(
         samples,
-        trp,
+        train,
         test,
         fps=float(model.fps),
         window_ms=model.audio_params.window_ms,
@@ -658,6 +679,113 @@ def evaluate_split(
         n_mouth=n_mouth,
     )
     return dataclasses.replace(ev, meta=_split_meta(ev.meta, model, train, fitted, skipped, seed))
+
+
+def _split_samples(
+    model: Any,
+    train: TrainingSet,
+    test: TestPart,
+    params: EvaluateParams,
+    seed: int,
+    include_baselines: bool,
+    baselines: tuple[dict[str, Any], dict[str, str]] | None,
+    calibrated: bool,
+    methods: tuple[str, ...] = METHODS,
+) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any], dict[str, str]]:
+    """The motions :func:`evaluate_split` scores (those of ``methods``), the fitted
+    baselines and the skipped ones."""
+    from facedyn.synthesis.synthesizer import Synthesizer
+
+    tep, mask, _ = _checked(model.n_points, train, test)
+    S = int(params.samples)
+    T = tep.shape[0]
+    if include_baselines:
+        fitted, skipped = baselines or fit_baselines(model, train, params)
+        skipped = dict(skipped)
+    else:
+        fitted, skipped = {}, {"baselines": "include_baselines=False"}
+    samples: dict[str, NDArray[np.float64]] = {}
+    if "truth" in methods:
+        samples["truth"] = np.where(mask[:, :, None], np.nan_to_num(tep), 0.0)[None]
+    if fitted:
+        test_u = Synthesizer(model, mode="deterministic").speech_input(test.audio, n_frames=T)
+        samples.update(_baseline_samples(model, fitted, test_u, S, seed, skipped))
+    for mode, ns in (("deterministic", 1), ("gaussian", S), ("full", S)):
+        if mode not in methods:
+            continue
+        tra = Synthesizer(model, mode=mode, seed=seed, calibrated=calibrated).synthesize(
+            test.audio, ns, n_frames=T
+        )
+        samples[mode] = np.asarray(tra.points, dtype=np.float64)
+    return {m: samples[m] for m in methods if m in samples}, fitted, skipped
+
+
+def split_table(
+    model: Any,
+    train: TrainingSet,
+    test: TestPart,
+    columns: tuple[str, ...],
+    params: EvaluateParams = EvaluateParams(),
+    seed: int = 0,
+    n_mouth: int = 8,
+    methods: tuple[str, ...] = MODES,
+    calibrated: bool = True,
+) -> pd.DataFrame:
+    """Some columns of :func:`evaluate_split`'s table, for some of the model's modes.
+
+    The same values as :func:`evaluate_split` gives them (the same motions and seeds),
+    without what it computes besides: the other columns and methods, the units, the
+    per-point errors and the calibration by frame. The sweep chooses on these.
+
+    Parameters
+    ----------
+    model, train, test, params, seed, n_mouth, calibrated
+        As in :func:`evaluate_split` (no baselines are fitted).
+    columns : tuple of str
+        Of :data:`COLUMNS`.
+    methods : tuple of str, default :data:`MODES`
+        The model's modes (and ``truth``) to score.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``method``, ``samples``, ``scored_frames`` and ``columns``, one row per method.
+    """
+    unknown = sorted(set(columns) - set(COLUMNS))
+    bad = sorted(set(methods) - {"truth", *MODES})
+    if unknown or bad:
+        raise ValueError(
+            f"split_table scores columns of COLUMNS and methods of {('truth', *MODES)}; "
+            f"got unknown columns {unknown} and methods {bad}."
+        )
+    samples, _, _ = _split_samples(
+        model, train, test, params, seed, False, None, calibrated, methods=methods
+    )
+    tep, mask, samples, ctx, lm = _scoring_inputs(
+        samples,
+        train,
+        test,
+        fps=float(model.fps),
+        window_ms=model.audio_params.window_ms,
+        params=params,
+        seed=seed,
+        n_mouth=n_mouth,
+        start=0,
+    )[:5]  # not the units: the whole part only
+    rows, _, _ = _score_unit(tep, mask, samples, lm, ctx, columns=frozenset(columns))
+    table = pd.DataFrame(rows, columns=["method", *(c for c in COLUMNS if c in rows[0])])
+    for c in ("samples", "scored_frames"):
+        table[c] = table[c].astype(np.int64)
+    return table
+
+
+def _training_points(train: TrainingSet) -> list[NDArray[np.float64]]:
+    """The training points, checked (once per training set)."""
+    if "points" not in train._scoring:
+        train._scoring["points"] = [
+            _points(p, f"training points[{k}]") for k, p in enumerate(train.points)
+        ]
+    return train._scoring["points"]
 
 
 def _checked(
@@ -671,7 +799,7 @@ def _checked(
             f"the model has {n_points} points but the test points have {tep.shape[1]}; "
             "select the model's point_ids from the tracks."
         )
-    trp = [_points(p, f"training points[{k}]") for k, p in enumerate(train.points)]
+    trp = _training_points(train)
     if any(p.shape[1] != n_points for p in trp):
         raise InvalidSignalError(
             f"the model has {n_points} points but the training points have "
@@ -742,38 +870,81 @@ def _split_meta(
     }
 
 
-_MOUTH_CHOICE: dict[tuple[Any, ...], tuple[Any, ...]] = {}
-
-
 def _mouth_choice(
-    trp: list[NDArray[np.float64]], n_mouth: int, vs_n: int | None
+    train: TrainingSet, n_mouth: int, vs_n: int | None
 ) -> tuple[NDArray[np.intp], NDArray[np.intp] | None, float]:
-    """Mouth points, variogram points and mouth width chosen on the training points.
-
-    The same for every test clip of a dataset and both protocols, so the last choice is
-    kept, keyed by a digest of the training points' bytes (the percentiles over every
-    training frame cost more than the digest).
-    """
-    h = hashlib.blake2b(digest_size=16)
-    for p in trp:
-        a = np.ascontiguousarray(p, dtype=np.float64)
-        h.update(np.asarray(a.shape, np.int64).tobytes())
-        h.update(a.view(np.uint8).reshape(-1))
-    key = (h.digest(), n_mouth, vs_n)
-    if key not in _MOUTH_CHOICE:
-        allp = np.concatenate(trp)
+    """Mouth points, variogram points and mouth width chosen on the (checked) training
+    points; the same for every test clip of a training set and both protocols, so they are
+    kept on the set."""
+    key = ("mouth", n_mouth, vs_n)
+    if key not in train._scoring:
+        allp = np.concatenate(_training_points(train))
         mean = allp.mean(axis=0)
         mouth_idx = mouth_points(mean, n_mouth, train_points=allp)
         vs_idx = None if vs_n is None else mouth_points(mean, vs_n, train_points=allp)
-        _MOUTH_CHOICE.clear()
-        _MOUTH_CHOICE[key] = (mouth_idx, vs_idx, mouth_width(mean, mouth_idx))
-    mouth_idx, vs_idx, width = _MOUTH_CHOICE[key]
+        train._scoring[key] = (mouth_idx, vs_idx, mouth_width(mean, mouth_idx))
+    mouth_idx, vs_idx, width = train._scoring[key]
     return mouth_idx.copy(), None if vs_idx is None else vs_idx.copy(), width
+
+
+def _scoring_inputs(
+    samples: dict[str, NDArray[np.float64]],
+    train_points: list[NDArray[np.float64]] | TrainingSet,
+    test: TestPart,
+    *,
+    fps: float,
+    window_ms: float,
+    params: EvaluateParams,
+    seed: int,
+    n_mouth: int,
+    start: int,
+) -> tuple[NDArray, NDArray, dict[str, NDArray], _Context, NDArray | None, list]:
+    """What :func:`score_methods` scores, checked: the truth and mask of the scored frames,
+    the motions cut to them, the scoring context, the landmark opening and the units."""
+    n_points = int(np.shape(test.points)[1])
+    if not isinstance(train_points, TrainingSet):
+        train_points = TrainingSet(u=None, points=train_points, groups=[0] * len(train_points))
+    tep_all, mask_all, _ = _checked(n_points, train_points, test)
+    T_all = tep_all.shape[0]
+    start = int(start)
+    if not 0 <= start < T_all:
+        raise InvalidSignalError(f"start {start} is outside the {T_all} test frames.")
+    tep, mask = tep_all[start:], mask_all[start:]
+    if not mask.any():
+        raise InvalidSignalError(
+            f"no test sample after frame {start} is measured; there is nothing to score."
+        )
+    samples = {k: np.asarray(v, dtype=np.float64)[:, start:] for k, v in samples.items()}
+    for k, v in samples.items():
+        if v.ndim != 4 or v.shape[1:] != tep.shape:
+            raise InvalidSignalError(
+                f"the motion of {k!r} has shape {v.shape}; give (n_samples, {T_all}, "
+                f"{n_points}, 2) like the test points."
+            )
+    fps = float(fps)
+    T = tep.shape[0]
+    vs_n = params.variogram_points
+    vs_n = int(vs_n) if vs_n is not None and vs_n < n_points else None
+    mouth_idx, vs_idx, width = _mouth_choice(train_points, min(n_mouth, n_points), vs_n)
+    env = audio_envelope(test.audio, fps, T_all, window_ms)[start:]
+    lips = None
+    if test.lips is not None:
+        lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
+    units = [(max(a, start) - start, b - start) for a, b in test.units if b > start]
+    # one Welch segment length for the whole part and every unit, so their spectra compare
+    shortest = min([b - a for a, b in units] or [T])
+    ctx = _Context(
+        mouth_idx, vs_idx, width, env, fps, int(seed), lips, scores.welch_length(fps, shortest)
+    )
+    lm = None
+    if test.landmark_opening is not None:
+        lm = np.asarray(test.landmark_opening, float)[start:]
+    return tep, mask, samples, ctx, lm, units
 
 
 def score_methods(
     samples: dict[str, NDArray[np.float64]],
-    train_points: list[NDArray[np.float64]],
+    train_points: list[NDArray[np.float64]] | TrainingSet,
     test: TestPart,
     *,
     fps: float,
@@ -795,9 +966,9 @@ def score_methods(
         Motions of each method over the test part's ``T`` frames (``S = 1``: a point
         forecast); a method called ``truth`` is the truth scored against itself (its
         aperture is taken from the lip points the tracker measured).
-    train_points : list of ndarray of shape (T_k, l, 2)
+    train_points : list of ndarray of shape (T_k, l, 2), or TrainingSet
         Training points (they choose the mouth points, the variogram points and the mouth
-        width).
+        width); a :class:`TrainingSet` keeps that choice for the next call.
     test : TestPart
     fps : float
     window_ms : float, default 40.0
@@ -817,44 +988,20 @@ def score_methods(
         ``synth`` and ``per_point_error`` cover the scored frames; ``meta`` holds the scoring
         facts and ``coverage_by_frame`` / ``pit_by_frame`` of the sampled methods.
     """
-    n_points = int(np.shape(test.points)[1])
-    tep_all, mask_all, trp = _checked(
-        n_points, TrainingSet(u=None, points=train_points, groups=[0] * len(train_points)), test
+    tep, mask, samples, ctx, lm, units = _scoring_inputs(
+        samples,
+        train_points,
+        test,
+        fps=fps,
+        window_ms=window_ms,
+        params=params,
+        seed=seed,
+        n_mouth=n_mouth,
+        start=start,
     )
-    T_all = tep_all.shape[0]
-    start = int(start)
-    if not 0 <= start < T_all:
-        raise InvalidSignalError(f"start {start} is outside the {T_all} test frames.")
-    tep, mask = tep_all[start:], mask_all[start:]
-    if not mask.any():
-        raise InvalidSignalError(
-            f"no test sample after frame {start} is measured; there is nothing to score."
-        )
-    samples = {k: np.asarray(v, dtype=np.float64)[:, start:] for k, v in samples.items()}
-    for k, v in samples.items():
-        if v.ndim != 4 or v.shape[1:] != tep.shape:
-            raise InvalidSignalError(
-                f"the motion of {k!r} has shape {v.shape}; give (n_samples, {T_all}, "
-                f"{n_points}, 2) like the test points."
-            )
-    fps = float(fps)
-    T = tep.shape[0]
-    vs_n = params.variogram_points
-    vs_n = int(vs_n) if vs_n is not None and vs_n < n_points else None
-    mouth_idx, vs_idx, width = _mouth_choice(trp, min(n_mouth, n_points), vs_n)
-    env = audio_envelope(test.audio, fps, T_all, window_ms)[start:]
-    lips = None
-    if test.lips is not None:
-        lips = (np.asarray(test.lips[0], np.intp), np.asarray(test.lips[1], np.intp))
-    units = [(max(a, start) - start, b - start) for a, b in test.units if b > start]
-    # one Welch segment length for the whole part and every unit, so their spectra compare
-    shortest = min([b - a for a, b in units] or [T])
-    ctx = _Context(
-        mouth_idx, vs_idx, width, env, fps, int(seed), lips, scores.welch_length(fps, shortest)
-    )
-    lm = None
-    if test.landmark_opening is not None:
-        lm = np.asarray(test.landmark_opening, float)[start:]
+    start, fps, T = int(start), float(fps), tep.shape[0]
+    mouth_idx, vs_idx, width, lips = ctx.mouth_idx, ctx.vs_idx, ctx.width, ctx.lips
+    env = ctx.env
     rows, undefined, details = _score_unit(tep, mask, samples, lm, ctx, keep_details=True)
     table = pd.DataFrame(rows, columns=["method", *COLUMNS])
     unit_rows = []
@@ -862,9 +1009,14 @@ def score_methods(
         m = mask[a:b]
         if not m.any():
             continue
-        sub = {k: v[:, a:b] for k, v in samples.items()}
-        uctx = dataclasses.replace(ctx, env=env[a:b])
-        r, _, _ = _score_unit(tep[a:b], m, sub, None if lm is None else lm[a:b], uctx)
+        if (a, b) == (0, T):
+            # one unit of every scored frame (a split into clips): the same inputs as the
+            # part's, so the same rows (the scoring is deterministic, its PIT seeded)
+            r = rows
+        else:
+            sub = {k: v[:, a:b] for k, v in samples.items()}
+            uctx = dataclasses.replace(ctx, env=env[a:b])
+            r, _, _ = _score_unit(tep[a:b], m, sub, None if lm is None else lm[a:b], uctx)
         unit_rows += [{"unit": u, "start": a + start, "stop": b + start, **row} for row in r]
     units_df = pd.DataFrame(unit_rows, columns=["unit", "start", "stop", "method", *COLUMNS])
     for frame in (table, units_df):
@@ -994,7 +1146,7 @@ def evaluate_observed(
     from facedyn.synthesis.observe import estimate_start, masked_shape_coordinates, observed_start_y
     from facedyn.synthesis.synthesizer import Synthesizer
 
-    tep, mask, trp = _checked(model.n_points, train, test)
+    tep, mask, _ = _checked(model.n_points, train, test)
     S, T, fps = int(params.samples), tep.shape[0], float(model.fps)
     n0 = round(float(observed_seconds) * fps)
     if not 1 <= n0 < T:
@@ -1042,7 +1194,7 @@ def evaluate_observed(
     kw = dict(fps=fps, window_ms=model.audio_params.window_ms, params=params, seed=seed)
     evs = {
         name: score_methods(
-            {m: smp[m] for m in METHODS if m in smp}, trp, test, n_mouth=n_mouth, start=n0, **kw
+            {m: smp[m] for m in METHODS if m in smp}, train, test, n_mouth=n_mouth, start=n0, **kw
         )
         for name, smp in (("cold", cold), ("observed", observed))
     }

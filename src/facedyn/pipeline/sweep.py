@@ -43,12 +43,16 @@ def _validation_split(clips: list, split: Mapping[str, Any], fraction: float):
     return fit, val
 
 
+#: The evaluation columns a sweep point records for each of the model's modes (the sweep's
+#: criteria choose among them, facedyn.identify.orders.CRITERIA).
+SCORED = ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtosis_gap")
+
+
 def _mode_scores(row, prefix: str) -> dict[str, float | None]:
     """Scores of the model's modes from a table indexed by method, keys ``<prefix><mode>_*``."""
-    keys = ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtosis_gap")
     out: dict[str, float | None] = {}
     for method in ("deterministic", "gaussian", "full"):
-        for col in keys:
+        for col in SCORED:
             v = float(row.loc[method, col])
             out[f"{prefix}{method}_{col}"] = v if np.isfinite(v) else None
     return out
@@ -98,7 +102,7 @@ def sweep_point(
     """
     from facedyn._progress import Progress
     from facedyn.errors import FacedynError, IdentificationError
-    from facedyn.evaluate.protocol import EvaluateParams, evaluate_split
+    from facedyn.evaluate.protocol import EvaluateParams, split_table
     from facedyn.pipeline._inputs import test_part, training_set
     from facedyn.synthesis.synthesizer import fit_face_model
     from facedyn.tracking.params import load_tracks
@@ -121,13 +125,13 @@ def sweep_point(
         for clip, frames in val:
             part = _part_of(model, clip, frames)
             if part.mask.any():
-                ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
-                tables["val_"].append(ev.table.set_index("method"))
+                ev = split_table(model, train, part, SCORED, ep, seed=seed)
+                tables["val_"].append(ev.set_index("method"))
             bar.update()
         for t, s in zip(test_tracks, test_sounds, strict=True):
             part, _, _ = test_part(model, load_tracks(t), s, split, landmarks="off")
-            ev = evaluate_split(model, train, part, ep, seed=seed, include_baselines=False)
-            tables["test_"].append(ev.table.set_index("method"))
+            ev = split_table(model, train, part, SCORED, ep, seed=seed)
+            tables["test_"].append(ev.set_index("method"))
             bar.update()
     result = {
         **point,
