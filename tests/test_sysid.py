@@ -613,6 +613,27 @@ def test_hankel_gram_is_exact(rng) -> None:
     assert N == n == 57
 
 
+@pytest.mark.parametrize("demean", [False, True])
+@pytest.mark.parametrize("window", [1, 2, 6])
+def test_hankel_gram_of_many_sequences_is_the_explicit_product(rng, demean, window) -> None:
+    # sequences shorter than the window (no window), exactly one window long, and longer
+    seqs = [rng.standard_normal((t, 2)) + rng.standard_normal(2) for t in (4, 6, 9, 30, 5, 17)]
+    G, N = ss.hankel_gram(seqs, window, demean=demean)
+    ref, n = np.zeros_like(G), 0
+    for z in seqs:
+        if z.shape[0] < window:
+            continue
+        W = np.array([z[t : t + window].reshape(-1) for t in range(z.shape[0] - window + 1)])
+        if demean:
+            W -= W.mean(axis=0)
+        ref += W.T @ W
+        n += W.shape[0]
+    np.testing.assert_allclose(G, ref, atol=1e-11)
+    assert N == n
+    G0, N0 = ss.hankel_gram([z[:3] for z in seqs], 6, demean=demean)  # no window anywhere
+    assert N0 == 0 and G0.shape == (12, 12) and not G0.any()
+
+
 def test_simulate_matches_recursion(rng) -> None:
     A = ss.random_stable_matrix(5, rng, 0.5, 0.99)
     B, C, D = rng.standard_normal((5, 3)), rng.standard_normal((4, 5)), rng.standard_normal((4, 3))

@@ -39,43 +39,48 @@ def hankel_gram(seqs: Sequence[Array], window: int, demean: bool = False) -> tup
     full lagged product sum ``R_{i-j}`` minus the head and tail terms outside the range, which
     involve only the first and last ``window`` samples. The cost is therefore
     ``O(T window d^2)`` (not ``O(T (window d)^2)`` as for the explicit Hankel product) and
-    the memory ``O((window d)^2)``; the result is exact, not a Toeplitz approximation.
+    the memory ``O((window d)^2 + T d)``; the result is exact, not a Toeplitz approximation.
+    Sequences shorter than ``window`` hold no window and add nothing.
     """
     d = seqs[0].shape[1]
     L = window
     G = np.zeros((L, L, d, d))
-    n_total = 0
-    for z in seqs:
-        z = np.asarray(z, dtype=np.float64)
-        T = z.shape[0]
-        N = T - L + 1
-        if N <= 0:
-            continue
-        n_total += N
-        for k in range(L):
-            full = z[k:].T @ z[: T - k]  # sum_{tau=0}^{T-1-k} z(tau+k) z(tau)^T
-            nj = L - k  # j = 0..L-1-k
+    zs = [z for z in (np.asarray(s, dtype=np.float64) for s in seqs) if z.shape[0] >= L]
+    if not zs:
+        return G.transpose(0, 2, 1, 3).reshape(L * d, L * d), 0
+    ns = np.array([z.shape[0] - L + 1 for z in zs])  # windows per sequence
+    # All sequences at once, lag by lag (a loop over lags, not over sequences and lags):
+    # - the full lagged sums from one product over the sequences laid end to end with L
+    #   zero rows after each, so that no product of lag < L pairs two sequences;
+    # - the head and tail terms from the first and the last L samples of every sequence.
+    Z = np.concatenate([np.vstack([z, np.zeros((L, d))]) for z in zs])
+    first = np.stack([z[:L] for z in zs])  # (n, L, d)
+    last = np.stack([z[-L:] for z in zs])  # (n, L, d): sample T - L + i at i
+    rows = Z.shape[0]
+    for k in range(L):
+        full = Z[k:].T @ Z[: rows - k]  # sum over sequences of sum_tau z(tau+k) z(tau)^T
+        nj = L - k  # j = 0..L-1-k
+        head = np.zeros((nj, d, d))
+        tail = np.zeros((nj, d, d))
+        if nj > 1:
             # head(j) = sum_{tau<j}: cumulative over tau = 0..nj-2
-            hz = np.einsum("ta,tb->tab", z[k : k + nj - 1], z[: nj - 1])
-            head = np.zeros((nj, d, d))
-            if nj > 1:
-                head[1:] = np.cumsum(hz, axis=0)
-            # tail(j) = sum_{tau=j+T-L+1}^{T-1-k}; tau list T-L+1 .. T-1-k (nj-1 terms)
-            t0 = T - L + 1
-            tz = np.einsum("ta,tb->tab", z[t0 + k : T], z[t0 : T - k])
-            tail = np.zeros((nj, d, d))
-            if nj > 1:
-                tail[: nj - 1] = np.cumsum(tz[::-1], axis=0)[::-1]
-            blocks = full[None] - head - tail  # (nj, d, d), block (j+k, j)
-            jj = np.arange(nj)
-            G[jj + k, jj] += blocks
-            if k:
-                G[jj, jj + k] += blocks.transpose(0, 2, 1)
-        if demean:
-            cs = np.concatenate([np.zeros((1, d)), np.cumsum(z, axis=0)])
-            wbar = (cs[N : N + L] - cs[:L]) / N  # (L, d): mean of z(t + lag) over the windows
-            G -= N * np.einsum("ia,jb->ijab", wbar, wbar)
-    return G.transpose(0, 2, 1, 3).reshape(L * d, L * d), n_total
+            hz = np.einsum("nta,ntb->tab", first[:, k : k + nj - 1], first[:, : nj - 1])
+            head[1:] = np.cumsum(hz, axis=0)
+            # tail(j) = sum_{tau=j+T-L+1}^{T-1-k}: tau = T-L+1 .. T-1-k (nj-1 terms)
+            tz = np.einsum("nta,ntb->tab", last[:, 1 + k :], last[:, 1 : L - k])
+            tail[: nj - 1] = np.cumsum(tz[::-1], axis=0)[::-1]
+        blocks = full[None] - head - tail  # (nj, d, d), block (j+k, j)
+        jj = np.arange(nj)
+        G[jj + k, jj] += blocks
+        if k:
+            G[jj, jj + k] += blocks.transpose(0, 2, 1)
+    if demean:
+        # the mean window of each sequence: wbar[i] = mean of z(t + i) over its windows
+        cs = [np.concatenate([np.zeros((1, d)), np.cumsum(z, axis=0)]) for z in zs]
+        wbar = np.stack([(c[n : n + L] - c[:L]) / n for c, n in zip(cs, ns, strict=True)])
+        W = wbar.reshape(len(zs), L * d)  # sum_k N_k wbar_k wbar_k^T, as one product
+        G -= ((W * ns[:, None]).T @ W).reshape(L, d, L, d).transpose(0, 2, 1, 3)
+    return G.transpose(0, 2, 1, 3).reshape(L * d, L * d), int(ns.sum())
 
 
 def chol_lower(S: Array, rel_jitter: float = 1e-12) -> Array:
