@@ -692,6 +692,35 @@ def test_batched_simulation_equals_one_sequence_at_a_time(rng) -> None:
         np.testing.assert_allclose(z, ss.input_sensitivity(A, C, u), atol=1e-12)
 
 
+@pytest.mark.parametrize("offsets", [False, True])
+def test_rest_fit_through_the_modes_equals_the_explicit_regressors(
+    rng, monkeypatch, offsets
+) -> None:
+    """fit_bd_rest's fast path (the mode filters of all sequences at once, padded) gives the
+    least squares of the explicit input sensitivities, and recovers a system at rest."""
+    from facedyn.identify.sysid import fit_bd_rest, rest_state
+
+    A = ss.random_stable_matrix(4, rng, 0.3, 0.9)
+    B, C, D = rng.standard_normal((4, 2)), rng.standard_normal((3, 4)), rng.standard_normal((3, 2))
+    us = [rng.standard_normal((t, 2)) for t in (120, 75, 31, 2)]
+    cs = [rng.standard_normal(3) if offsets else np.zeros(3) for _ in us]
+    ys = [
+        ss.simulate(A, B, C, D, u, rest_state(A, B, u[0])) + c for u, c in zip(us, cs, strict=True)
+    ]
+    fast = fit_bd_rest(A, C, us, ys, offsets=offsets)
+    np.testing.assert_allclose(fast[0], B, atol=1e-8)
+    np.testing.assert_allclose(fast[1], D, atol=1e-8)
+    for a, b in zip(fast[3], cs, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-8)
+    noisy = [y + 0.3 * rng.standard_normal(y.shape) for y in ys]
+    fast = fit_bd_rest(A, C, us, noisy, offsets=offsets)
+    monkeypatch.setattr(ss, "_modal", lambda A, max_cond=1e6: None)
+    slow = fit_bd_rest(A, C, us, noisy, offsets=offsets)
+    flat = [(*r[:2], *r[2], *r[3]) for r in (fast, slow)]
+    for a, b in zip(*flat, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
 def test_modal_normal_equations_equal_the_explicit_ones(rng, monkeypatch) -> None:
     """The fast path of fit_bd_x0 (mode filters, never forming Z) gives the same least
     squares as the explicit regressors, for several sequences with offsets."""

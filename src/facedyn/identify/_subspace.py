@@ -155,12 +155,12 @@ def forced_responses(A: Array, B: Array, C: Array, ws: Sequence[Array]) -> list[
     if n == 0:
         return [np.zeros((w.shape[0], p)) for w in ws]
     Lb = _block(max(w.shape[0] for w in ws))
-    W, first, nbs = _blocks(ws, Lb)
+    W, _, nbs = _blocks(ws, Lb)
     nb = W.shape[0]
     P = _powers(A, Lb)  # A^0..A^Lb
-    CP = np.einsum("pn,knm->kpm", C, P[:Lb])  # C A^k, k = 0..Lb-1
+    CP = C @ P[:Lb]  # C A^k, k = 0..Lb-1
     M = np.zeros((Lb, p, q))  # Markov parameters M[k] = C A^(k-1) B, k >= 1
-    M[1:] = np.einsum("kpn,nq->kpq", CP[: Lb - 1], B)
+    M[1:] = CP[: Lb - 1] @ B
     idx = np.arange(Lb)
     lag = idx[:, None] - idx[None, :]
     Tz = np.where((lag > 0)[:, :, None, None], M[np.clip(lag, 0, Lb - 1)], 0.0)  # (k,i,p,q)
@@ -168,17 +168,18 @@ def forced_responses(A: Array, B: Array, C: Array, ws: Sequence[Array]) -> list[
     Wf = W.reshape(nb, Lb * q)
     Y = (Wf @ Tm.T).reshape(nb, Lb, p)
     # state at the end of each block from its own inputs: sum_i A^(Lb-1-i) B w_i
-    PB = np.einsum("kns,sq->nkq", P[Lb - 1 :: -1], B).reshape(n, Lb * q)
+    PB = (P[Lb - 1 :: -1] @ B).transpose(1, 0, 2).reshape(n, Lb * q)
     Xend = Wf @ PB.T  # (nb, n)
+    # the state at the start of each block: 0 at a sequence's first block, else carried from
+    # the block before; one step for every sequence's j-th block at once
     ALb = P[Lb]
-    xs = np.zeros(n)
-    Xstart = np.empty((nb, n))
-    for c in range(nb):
-        if first[c]:
-            xs = np.zeros(n)
-        Xstart[c] = xs
-        xs = ALb @ xs + Xend[c]
-    Y += np.einsum("kpn,cn->ckp", CP, Xstart)
+    Xstart = np.zeros((nb, n))
+    starts = np.cumsum([0, *nbs[:-1]])
+    pos = np.arange(nb) - np.repeat(starts, nbs)  # each block's index in its sequence
+    for j in range(1, max(nbs, default=0)):
+        c = np.flatnonzero(pos == j)
+        Xstart[c] = Xstart[c - 1] @ ALb.T + Xend[c - 1]
+    Y += (Xstart @ CP.reshape(Lb * p, n).T).reshape(nb, Lb, p)
     return _unblock(Y, ws, nbs, Lb)
 
 
@@ -207,11 +208,11 @@ def free_response(A: Array, C: Array, T: int) -> Array:
         return out
     Lb = min(_SIM_BLOCK, T)
     P = _powers(A, Lb)
-    CP = np.einsum("pn,knm->kpm", C, P[:Lb])
+    CP = C @ P[:Lb]  # (Lb, p, n): C A^k
     Ak = np.eye(n)
     for a in range(0, T, Lb):
         b = min(T, a + Lb)
-        out[a:b] = np.einsum("kpn,nm->kpm", CP[: b - a], Ak)
+        out[a:b] = CP[: b - a] @ Ak
         Ak = P[Lb] @ Ak
     return out
 
@@ -289,6 +290,18 @@ def _modal(A: Array, max_cond: float = 1e6) -> tuple[Array, Array, Array] | None
     if not (np.all(np.isfinite(lam)) and np.isfinite(cond) and cond <= max_cond):
         return None
     return lam, V, np.linalg.inv(V)
+
+
+def _modal_filters_padded(lam: Array, U: Array) -> Array:
+    """:func:`_modal_filters` of sequences padded to one length, ``U`` (K, T, m): ``F``
+    (K, T, n, m) complex (a sequence's padding after its end leaves its own samples as they
+    are)."""
+    K, T, m = U.shape
+    F = np.empty((T, lam.shape[0], K * m), complex)
+    Ut = U.transpose(1, 0, 2).reshape(T, K * m)
+    for i, lm in enumerate(lam):
+        F[:, i] = sps.lfilter([0.0, 1.0], [1.0, -lm], Ut, axis=0)
+    return F.reshape(T, lam.shape[0], K, m).transpose(2, 0, 1, 3)
 
 
 def _modal_filters(lam: Array, us: Sequence[Array]) -> list[Array]:

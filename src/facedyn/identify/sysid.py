@@ -1130,7 +1130,7 @@ class _Selection:
             lev = np.zeros(self.p) if level is None else np.asarray(level, float)
             uu = [self.cus[k] for k in idx]
             with np.errstate(all="ignore"):
-                sims = _ss.simulate_many(A, B, C, D, uu, [rest_state(A, B, u[0]) for u in uu])
+                sims = _ss.simulate_many(A, B, C, D, uu, _rest_states(A, B, uu))
                 for k, u, yd in zip(idx, uu, sims, strict=True):
                     r = self.cys[k] - lev - yd
                     ss = float(np.sum(r**2 * self.w))
@@ -1456,7 +1456,7 @@ def _solve_rest(XtX, Xty, A, C, us, ys, offsets):
     theta = np.linalg.lstsq(XtX / np.outer(sc, sc), Xty / sc, rcond=None)[0] / sc
     B = theta[:nB].reshape(n, m)
     D = theta[nB:].reshape(p, m)
-    x0s = [rest_state(A, B, u[0]) for u in us]
+    x0s = _rest_states(A, B, us)
     if offsets:
         sims = _ss.simulate_many(A, B, C, D, us, x0s)
         cs = [(y - yd).mean(axis=0) for y, yd in zip(ys, sims, strict=True)]
@@ -1474,20 +1474,29 @@ def _fit_bd_rest_modal(A, C, us, ys, offsets, modal):
     lam, V, Vi = modal
     n, p, m = A.shape[0], C.shape[0], us[0].shape[1]
     nB, nD = n * m, p * m
-    Fs = _ss._modal_filters(lam, us)
-    rows_F, rows_U, rows_Y = [], [], []
-    for F, u, y in zip(Fs, us, ys, strict=True):
-        T = u.shape[0]
-        pw = lam[None, :] ** np.arange(T)[:, None]  # (T, n)
-        F = F + (pw / (1.0 - lam))[:, :, None] * u[0][None, None, :]
-        if offsets:
-            F, u, y = F - F.mean(axis=0), u - u.mean(axis=0), y - y.mean(axis=0)
-        rows_F.append(F)
-        rows_U.append(u)
-        rows_Y.append(y)
-    F = np.concatenate(rows_F)  # (N, n, m) complex
-    U = np.concatenate(rows_U)
-    Yc = np.concatenate(rows_Y)
+    # every sequence at once, padded to the longest (the padding 0, so it adds nothing)
+    K, lens = len(us), np.array([u.shape[0] for u in us])
+    Tm = int(lens.max())
+    inside = np.arange(Tm)[None, :] < lens[:, None]  # (K, Tm)
+    U = np.zeros((K, Tm, m))
+    Y = np.zeros((K, Tm, p))
+    for k, (u, y) in enumerate(zip(us, ys, strict=True)):
+        U[k, : u.shape[0]], Y[k, : y.shape[0]] = u, y
+    F = _ss._modal_filters_padded(lam, U)  # (K, Tm, n, m) complex
+    pw = lam[None, :] ** np.arange(Tm)[:, None]  # (Tm, n)
+    F += (pw / (1.0 - lam))[None, :, :, None] * U[:, :1, None, :]
+    F *= inside[:, :, None, None]
+    if offsets:
+        n_k = lens.astype(float)
+
+        def demean(X):
+            mu = X.sum(axis=1, keepdims=True) / n_k.reshape((K,) + (1,) * (X.ndim - 1))
+            return (X - mu) * inside.reshape(inside.shape + (1,) * (X.ndim - 2))
+
+        F, U, Y = demean(F), demean(U), demean(Y)
+    F = F.reshape(K * Tm, n, m)
+    U = U.reshape(K * Tm, m)
+    Yc = Y.reshape(K * Tm, p)
     CV = C @ V
     Mh = CV.conj().T @ CV
     Ff = F.reshape(F.shape[0], nB)
@@ -1505,6 +1514,15 @@ def _fit_bd_rest_modal(A, C, us, ys, offsets, modal):
     XtX[nB:, nB:] = np.kron(np.eye(p), U.T @ U)
     Xty[nB:] = (Yc.T @ U).reshape(-1)
     return _solve_rest(XtX, Xty, A, C, us, ys, offsets)
+
+
+def _rest_states(A: Array, B: Array, us: Sequence[Array]) -> list[Array]:
+    """:func:`rest_state` of each sequence's first input, in one solve."""
+    n = A.shape[0]
+    if not n:
+        return [np.zeros(0) for _ in us]
+    U0 = np.stack([np.asarray(u[0], float) for u in us], axis=1)  # (m, K)
+    return list(np.linalg.solve(np.eye(n) - A, B @ U0).T)
 
 
 def rest_state(A: Array, B: Array, u0: Array) -> Array:
