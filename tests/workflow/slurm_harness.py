@@ -176,7 +176,12 @@ def local_cluster_overrides(*, mem_mb: int, jobs: int) -> list[str]:
 
 
 def run_snakemake(
-    args: list[str], cwd: Path, env: dict[str, str], timeout_s: float
+    args: list[str],
+    cwd: Path,
+    env: dict[str, str],
+    timeout_s: float,
+    *,
+    steady_polls: bool = False,
 ) -> subprocess.CompletedProcess[str]:
     """Run ``python -m snakemake *args`` under a hard timeout that kills its process group.
 
@@ -190,6 +195,10 @@ def run_snakemake(
         The full environment, e.g. ``LocalSlurm.env``.
     timeout_s : float
         Seconds after which snakemake and every process in its session get SIGKILL.
+    steady_polls : bool, default False
+        Run it through ``_steady_polls.py``: the SLURM plugin checks job states at its
+        initial interval every time, without its 10-s back-off (the test cluster's jobs take
+        seconds).
 
     Returns
     -------
@@ -209,7 +218,10 @@ def run_snakemake(
     jobs). The SLURM plugin can ignore SIGTERM while it polls, hence SIGKILL. SLURM jobs
     themselves run under slurmd, not in this group: :meth:`LocalSlurm.__exit__` cancels them.
     """
-    cmd = [sys.executable, "-m", "snakemake", *map(str, args)]
+    launcher = ["-m", "snakemake"]
+    if steady_polls:
+        launcher = [str(Path(__file__).with_name("_steady_polls.py"))]
+    cmd = [sys.executable, *launcher, *map(str, args)]
     proc = subprocess.Popen(
         cmd,
         cwd=cwd,

@@ -85,6 +85,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
             work,
             env_with_venv(cluster.env),
             timeout_s=480,
+            steady_polls=True,
         )
         slurm_s = time.perf_counter() - t0
         ctld = cluster.log_text("slurmctld")

@@ -166,6 +166,30 @@ def test_profile_is_accepted_by_snakemake_and_the_plugin(tmp_path: Path) -> None
     assert not (wf / "results").exists()
 
 
+def test_steady_polls_wait_the_initial_interval_every_time(monkeypatch) -> None:
+    # what tests/workflow/_steady_polls.py changes in the plugin: the back-off only
+    slurm = pytest.importorskip("snakemake_executor_plugin_slurm")
+    from types import SimpleNamespace
+
+    import _steady_polls
+
+    ex = object.__new__(slurm.Executor)
+    ex.workflow = SimpleNamespace(
+        executor_settings=SimpleNamespace(init_seconds_before_status_checks=3),
+        remote_execution_settings=SimpleNamespace(seconds_between_status_checks=10),
+    )
+    ex._next_seconds_between_status_checks = None
+    ex.next_seconds_between_status_checks = 13  # the plugin, after a check with none finished
+    assert ex.next_seconds_between_status_checks == 13  # unpatched: it backs off
+    monkeypatch.setattr(slurm.Executor, "next_seconds_between_status_checks", _steady_polls.STEADY)
+    ex._next_seconds_between_status_checks = None
+    assert ex.next_seconds_between_status_checks == 10  # snakemake's default before any check
+    ex.next_seconds_between_status_checks = 13
+    assert ex.next_seconds_between_status_checks == 3
+    ex.next_seconds_between_status_checks = 2  # shorter waits are kept
+    assert ex.next_seconds_between_status_checks == 2
+
+
 @pytest.mark.parametrize(
     ("euid", "plugin_installed", "expected"),
     [
@@ -256,6 +280,7 @@ def test_slurm_run_matches_local_run(tmp_path: Path, seed: int, local_run: Path)
             on_slurm,
             cluster.env,
             timeout_s=100,
+            steady_polls=True,
         )
         ctld_log = cluster.log_text("slurmctld")
         assert res.returncode == 0, f"{res.stderr}\n--- slurmctld log ---\n{ctld_log}"
