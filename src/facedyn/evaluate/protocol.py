@@ -668,17 +668,19 @@ def evaluate_split(
     samples, fitted, skipped = _split_samples(
         model, train, test, params, seed, include_baselines, baselines, calibrated
     )
-    ev = score_methods(
-        samples,
-        train,
-        test,
+    ev = score_methods(samples, train, test, **_scoring_of(model, params, seed, n_mouth))
+    return dataclasses.replace(ev, meta=_split_meta(ev.meta, model, train, fitted, skipped, seed))
+
+
+def _scoring_of(model: Any, params: EvaluateParams, seed: int, n_mouth: int) -> dict[str, Any]:
+    """The scoring's settings that come from the model: its frame rate and speech window."""
+    return dict(
         fps=float(model.fps),
         window_ms=model.audio_params.window_ms,
         params=params,
         seed=seed,
         n_mouth=n_mouth,
     )
-    return dataclasses.replace(ev, meta=_split_meta(ev.meta, model, train, fitted, skipped, seed))
 
 
 def _split_samples(
@@ -761,17 +763,10 @@ def split_table(
     samples, _, _ = _split_samples(
         model, train, test, params, seed, False, None, calibrated, methods=methods
     )
-    tep, mask, samples, ctx, lm = _scoring_inputs(
-        samples,
-        train,
-        test,
-        fps=float(model.fps),
-        window_ms=model.audio_params.window_ms,
-        params=params,
-        seed=seed,
-        n_mouth=n_mouth,
-        start=0,
-    )[:5]  # not the units: the whole part only
+    # not the units: the whole part only
+    tep, mask, samples, ctx, lm, _ = _scoring_inputs(
+        samples, train, test, start=0, **_scoring_of(model, params, seed, n_mouth)
+    )
     rows, _, _ = _score_unit(tep, mask, samples, lm, ctx, columns=frozenset(columns))
     table = pd.DataFrame(rows, columns=["method", *(c for c in COLUMNS if c in rows[0])])
     for c in ("samples", "scored_frames"):
@@ -1191,11 +1186,9 @@ def evaluate_observed(
                 e = draw(T - n0, rng)
             runs.append(shape.inverse_transform(observed_start_y(model.system, test_u, start, e)))
         observed[mode] = np.stack(runs)
-    kw = dict(fps=fps, window_ms=model.audio_params.window_ms, params=params, seed=seed)
+    kw = _scoring_of(model, params, seed, n_mouth)
     evs = {
-        name: score_methods(
-            {m: smp[m] for m in METHODS if m in smp}, train, test, n_mouth=n_mouth, start=n0, **kw
-        )
+        name: score_methods({m: smp[m] for m in METHODS if m in smp}, train, test, start=n0, **kw)
         for name, smp in (("cold", cold), ("observed", observed))
     }
     table = pd.concat([e.table.assign(protocol=k) for k, e in evs.items()], ignore_index=True)[
