@@ -634,6 +634,25 @@ def test_hankel_gram_of_many_sequences_is_the_explicit_product(rng, demean, wind
     assert N0 == 0 and G0.shape == (12, 12) and not G0.any()
 
 
+def test_empty_sequences_simulate_to_empty_outputs(rng) -> None:
+    # an empty sequence anywhere in the batch: no output rows, the others unchanged
+    A = ss.random_stable_matrix(3, rng, 0.5, 0.9)
+    B, C, D = rng.standard_normal((3, 2)), rng.standard_normal((4, 3)), rng.standard_normal((4, 2))
+    u = rng.standard_normal((70, 2))
+    alone = ss.simulate(A, B, C, D, u)
+    for us in (
+        [u, np.zeros((0, 2))],
+        [np.zeros((0, 2)), u],
+        [np.zeros((0, 2)), u, np.zeros((0, 2))],
+    ):
+        ys = ss.simulate_many(A, B, C, D, us)
+        assert [y.shape for y in ys] == [(x.shape[0], 4) for x in us]
+        np.testing.assert_allclose(next(y for y in ys if len(y)), alone, atol=1e-12)
+    zs = ss.input_sensitivity_many(A, C, [u, np.zeros((0, 2))])
+    np.testing.assert_allclose(zs[0], ss.input_sensitivity(A, C, u), atol=1e-12)
+    assert zs[1].shape[0] == 0
+
+
 def test_simulate_matches_recursion(rng) -> None:
     A = ss.random_stable_matrix(5, rng, 0.5, 0.99)
     B, C, D = rng.standard_normal((5, 3)), rng.standard_normal((4, 5)), rng.standard_normal((4, 3))

@@ -126,6 +126,8 @@ def _blocks(ws: Sequence[Array], Lb: int) -> tuple[Array, Array, list[int]]:
     first = np.zeros(sum(nbs), bool)
     c0 = 0
     for w, k in zip(ws, nbs, strict=True):
+        if not k:  # an empty sequence has no block (and flags none)
+            continue
         flat = W[c0 : c0 + k].reshape(k * Lb, q)
         flat[: w.shape[0]] = w
         first[c0] = True
