@@ -91,17 +91,11 @@ __all__ = [
 
 #: The baselines, in the order of the table (each is followed by its ``*_sampled`` version).
 BASELINES = ("mean_shape", "nearest_neighbour", "lagged_ridge", "arx", "n4sid_sippy")
-#: Rows of :attr:`Evaluation.table`, in order (``n4sid_sippy*`` only when SIPPY runs).
-METHODS = (
-    "truth",
-    *(m for b in BASELINES for m in (b, f"{b}_sampled")),
-    "deterministic",
-    "gaussian",
-    "full",
-)
 #: The model's synthesis modes (eq. 3): innovations 0, Gaussian, or ``D v`` with the ICA
 #: densities.
 MODES = ("deterministic", "gaussian", "full")
+#: Rows of :attr:`Evaluation.table`, in order (``n4sid_sippy*`` only when SIPPY runs).
+METHODS = ("truth", *(m for b in BASELINES for m in (b, f"{b}_sampled")), *MODES)
 #: Columns of :attr:`Evaluation.table` after ``method``.
 COLUMNS = (
     "samples",

@@ -295,9 +295,10 @@ def _modal(A: Array, max_cond: float = 1e6) -> tuple[Array, Array, Array] | None
 
 
 def _modal_filters_padded(lam: Array, U: Array) -> Array:
-    """:func:`_modal_filters` of sequences padded to one length, ``U`` (K, T, m): ``F``
-    (K, T, n, m) complex (a sequence's padding after its end leaves its own samples as they
-    are)."""
+    """``F[k, t, l, j] = sum_{s<t} lambda_l^(t-1-s) U[k, s, j]`` for sequences padded to one
+    length, ``U`` (K, T, m): (K, T, n, m) complex, the input responses of the modes of ``A``,
+    one first-order filter each (a sequence's padding after its end leaves its own samples
+    as they are)."""
     K, T, m = U.shape
     F = np.empty((T, lam.shape[0], K * m), complex)
     Ut = U.transpose(1, 0, 2).reshape(T, K * m)
@@ -307,17 +308,12 @@ def _modal_filters_padded(lam: Array, U: Array) -> Array:
 
 
 def _modal_filters(lam: Array, us: Sequence[Array]) -> list[Array]:
-    """``F[t, l, j] = sum_{k<t} lambda_l^(t-1-k) u_j(k)`` for each sequence, (T, n, m) complex:
-    the input responses of the modes of ``A``, one first-order filter each."""
-    m = us[0].shape[1]
-    Tm = max(u.shape[0] for u in us)
-    U = np.zeros((Tm, len(us) * m))
+    """:func:`_modal_filters_padded` of each sequence, (T_k, n, m) complex."""
+    U = np.zeros((len(us), max(u.shape[0] for u in us), us[0].shape[1]))
     for k, u in enumerate(us):
-        U[: u.shape[0], k * m : (k + 1) * m] = u
-    F = np.empty((Tm, lam.shape[0], U.shape[1]), complex)
-    for i, lm in enumerate(lam):
-        F[:, i] = sps.lfilter([0.0, 1.0], [1.0, -lm], U, axis=0)
-    return [F[: u.shape[0], :, k * m : (k + 1) * m] for k, u in enumerate(us)]
+        U[k, : u.shape[0]] = u
+    F = _modal_filters_padded(lam, U)
+    return [F[k, : u.shape[0]] for k, u in enumerate(us)]
 
 
 def fit_bd_x0(

@@ -50,8 +50,10 @@ SCORED = ("rmse_px", "aperture_corr", "energy_score", "lsd_velocity_db", "kurtos
 
 def _mode_scores(row, prefix: str) -> dict[str, float | None]:
     """Scores of the model's modes from a table indexed by method, keys ``<prefix><mode>_*``."""
+    from facedyn.evaluate.protocol import MODES
+
     out: dict[str, float | None] = {}
-    for method in ("deterministic", "gaussian", "full"):
+    for method in MODES:
         for col in SCORED:
             v = float(row.loc[method, col])
             out[f"{prefix}{method}_{col}"] = v if np.isfinite(v) else None
