@@ -191,6 +191,11 @@ def load_dataset(cfg, where):
         # the clips whose tracked points are drawn: where a person looks (the reference,
         # which every clip's points are registered to, and the test clips)
         shown=[c for c in clips.index if c == reference or c in test_set],
+        # each clip's files by id (plain dicts: the rules look them up for every clip of
+        # every batch, which pandas' .loc made a second of a 34-speaker parse)
+        video=dict(zip(clips.index, clips["video"])),
+        sound={c: a or v for c, v, a in zip(clips.index, clips["video"], clips["audio"])},
+        truth=dict(zip(clips.index, clips["truth"])),
         split=split,
         sweep_grid=grid,
     )
@@ -376,8 +381,14 @@ def clip_file(key, d, clip):
 
 def sound_of(dataset, clip):
     """The separate sound file when the table names one, else the video's own sound track."""
-    row = DATASETS[dataset].clips.loc[clip]
-    return row["audio"] if row["audio"] else row["video"]
+    return DATASETS[dataset].sound[clip]
+
+
+def separate_sounds(d, clips):
+    """The sound files of ``clips`` that are not their videos: the inputs of a rule that lists
+    the videos already (a clip without its own sound file is read from its video, which a
+    dry run then resolves once, not twice). The rule passes every clip's sound as params."""
+    return [d.sound[c] for c in clips if d.sound[c] != d.video[c]]
 
 
 def train_inputs(wildcards):
@@ -386,8 +397,8 @@ def train_inputs(wildcards):
     d = ds(wildcards)
     return {
         "tracks": clip_files("tracks", d, d.train),
-        "sounds": [sound_of(d.name, c) for c in d.train],
-        "videos": [d.clips.loc[c, "video"] for c in d.train],
+        "sounds": separate_sounds(d, d.train),
+        "videos": [d.video[c] for c in d.train],
     }
 
 

@@ -40,9 +40,9 @@ for d in DATASETS.values():
                 model=dataset_file(rules.fit.output.model, d.name),
                 baselines=dataset_file(rules.baselines.output.baselines, d.name),
                 test_tracks=clip_files("tracks", d, batch),
-                test_sounds=[sound_of(d.name, c) for c in batch],
-                videos=[d.clips.loc[c, "video"] for c in batch],
-                truths=[t for t in (d.clips.loc[c, "truth"] for c in batch) if t],
+                test_sounds=separate_sounds(d, batch),
+                videos=[d.video[c] for c in batch],
+                truths=[t for t in (d.truth[c] for c in batch) if t],
             output:
                 tsv=[
                     report(
@@ -59,7 +59,8 @@ for d in DATASETS.values():
                 units=clip_files("units", d, batch),
                 observed=clip_files("observed", d, batch),
             params:
-                truths=[d.clips.loc[c, "truth"] or None for c in batch],
+                truths=[d.truth[c] or None for c in batch],
+                test_sounds=[sound_of(d.name, c) for c in batch],
                 split=d.config["split"],
                 evaluate=d.config["evaluate"],
                 seed=d.config["synthesis"]["seed"],
@@ -85,7 +86,7 @@ for d in DATASETS.values():
                 evaluations=clip_files("evaluation", d, batch),
                 metrics=clip_files("metrics_json", d, batch),
                 tsv=clip_files("metrics_tsv", d, batch),
-                videos=[d.clips.loc[c, "video"] for c in batch],
+                videos=[d.video[c] for c in batch],
             output:
                 field=[
                     report(

@@ -8,6 +8,7 @@ rule train_list:
         list="results/{dataset}/train.tsv",
     params:
         clips=lambda wildcards: list(ds(wildcards).train),
+        sounds=lambda wildcards: [sound_of(wildcards.dataset, c) for c in ds(wildcards).train],
         code=package_code("train_list.py"),
     threads: 1
     log:

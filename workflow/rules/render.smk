@@ -9,8 +9,8 @@ for d in DATASETS.values():
                 model=dataset_file(rules.fit.output.model, d.name),
                 trajectories=clip_files("synth", d, batch),
                 tracks=clip_files("tracks", d, batch),
-                videos=[d.clips.loc[c, "video"] for c in batch],
-                sounds=[sound_of(d.name, c) for c in batch],
+                videos=[d.video[c] for c in batch],
+                sounds=separate_sounds(d, batch),
             output:
                 videos=[
                     report(
@@ -35,6 +35,7 @@ for d in DATASETS.values():
             params:
                 split=d.config["split"],
                 n_frames=d.config["evaluate"]["filmstrip_frames"],
+                sounds=[sound_of(d.name, c) for c in batch],
                 code=package_code("render.py"),
             resources:
                 mem_mb=lambda wildcards, attempt: 2000 * attempt,

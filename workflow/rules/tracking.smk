@@ -10,7 +10,7 @@ for d in DATASETS.values():
             name:
                 batch_rule("track", d, b)
             input:
-                videos=[d.clips.loc[c, "video"] for c in batch],
+                videos=[d.video[c] for c in batch],
                 reference=[] if b == 0 else clip_file("tracks", d, d.reference),
             output:
                 tracks=clip_files("tracks", d, batch),

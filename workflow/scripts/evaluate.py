@@ -7,7 +7,7 @@ from facedyn.pipeline.train_list import with_train_list
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 columns = {  # each clip's keywords of facedyn.pipeline.evaluate.evaluate_clip
     "test_tracks": sm.input.test_tracks,
-    "test_sound": sm.input.test_sounds,
+    "test_sound": sm.params.test_sounds,
     "video": sm.input.videos,
     "truth": sm.params.truths,
     "out_tsv": sm.output.tsv,

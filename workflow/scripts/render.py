@@ -7,7 +7,9 @@ from facedyn.pipeline.render import render_test
 sm = snakemake  # noqa: F821 (injected by Snakemake)
 i, o = sm.input, sm.output
 # (trajectories, tracks, video, sound, out_video, out_filmstrip): render_test's order
-clips = list(zip(i.trajectories, i.tracks, i.videos, i.sounds, o.videos, o.filmstrips, strict=True))
+clips = list(
+    zip(i.trajectories, i.tracks, i.videos, sm.params.sounds, o.videos, o.filmstrips, strict=True)
+)
 
 
 def render_one(clip):

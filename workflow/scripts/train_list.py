@@ -10,7 +10,7 @@ run_logged(
     write_train_list,
     sm.params.clips,
     list(sm.input.tracks),
-    list(sm.input.sounds),
+    list(sm.params.sounds),
     list(sm.input.videos),
     sm.output.list,
 )
