@@ -1,7 +1,8 @@
-"""How long the workflow takes to parse and plan (a dry run), for one GRID speaker and for
-the 34-speaker config, against Snakemake's own start-up (``snakemake --version``, the floor
-no workflow can go under). Also the jobs each plan holds and how many reach SLURM (the rest
-are ``localrules``).
+"""How long the workflow takes to parse and plan (a dry run), for one GRID speaker and for the
+34-speaker config, against Snakemake's own start-up (``snakemake --version``, the floor no
+workflow can go under) and the dry run of a one-rule workflow (the floor of a dry run: it adds
+the imports of the installed executor plugins; the SLURM plugin imports pandas). Also the jobs
+each plan holds and how many reach SLURM (the rest are ``localrules``).
 
     .venv/bin/python bench/parse_time.py [--repeat 3]
 
@@ -28,6 +29,15 @@ REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 sys.path.insert(0, str(REPO / "tests" / "workflow"))
 from slurm_harness import local_rules  # noqa: E402 (the workflow's localrules:)
+
+TRIVIAL = """rule all:
+    input: "a.txt"
+
+
+rule a:
+    output: "a.txt"
+    shell: "touch {output}"
+"""
 
 
 def timed(cmd: list[str], repeat: int) -> tuple[float, str]:
@@ -69,6 +79,14 @@ def main() -> None:
     floor, _ = timed([str(SNAKEMAKE), "--version"], args.repeat)
     rows = [("`snakemake --version` (the floor)", floor, None, None)]
     with tempfile.TemporaryDirectory() as tmp:
+        # the floor of a dry run: a one-rule workflow (Snakemake's start-up, the imports of
+        # its installed plugins, one tiny plan; no facedyn code)
+        trivial = Path(tmp) / "trivial"
+        trivial.mkdir()
+        (trivial / "Snakefile").write_text(TRIVIAL)
+        cmd = [str(SNAKEMAKE), "-s", str(trivial / "Snakefile"), "--directory", str(trivial)]
+        seconds, text = timed([*cmd, "--dry-run", "--quiet", "rules", "--cores", "1"], args.repeat)
+        rows.append(("a one-rule workflow (the floor of a dry run)", seconds, *plan(text)))
         # a fresh working folder (no results yet) that sees the repository's config and data
         for name in ("config", "data"):
             (Path(tmp) / name).symlink_to(REPO / name)
