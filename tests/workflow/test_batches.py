@@ -90,3 +90,42 @@ def test_every_bad_row_of_the_clip_table_is_named_at_once(tmp_path):
     assert re.search(r"line 3: key 'clip'", text), text[-3000:]
     assert re.search(r"line 5: key 'role'", text), text[-3000:]
     assert not (tmp_path / "results").exists()
+
+
+def _two_datasets(work: Path) -> Path:
+    """The batch config with ``datasets:`` spk and spk_x (a name that starts with the other's)."""
+    config = _config(work, {"track_clips": 2, "test_clips": 1})
+    cfg = yaml.safe_load(config.read_text())
+    cfg["datasets"] = [{"name": n, "clips": cfg["clips"]} for n in ("spk", "spk_x")]
+    config.write_text(yaml.safe_dump(cfg))
+    return config
+
+
+def _batch_rules(work: Path, config: Path, *jobs: str) -> set[str]:
+    """The batch rules (track_..., evaluate_...) the workflow defines when run for ``jobs``."""
+    extra = ("--target-jobs", *jobs) if jobs else ()
+    out = run_snakemake(work, config, "--list-rules", *extra)
+    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+    names = set(out.stdout.split())
+    stages = ("track", "speech_figure", "synthesize", "render", "evaluate", "error_figures")
+    return {n for n in names if re.fullmatch(rf"(?:{'|'.join(stages)})_\w+_\d+", n)}
+
+
+def test_a_cluster_job_defines_its_own_datasets_batch_rules_only(tmp_path):
+    """A cluster job's Snakemake runs given jobs (--target-jobs); it defines the batch rules of
+    their dataset only (by the batch rule's name or the dataset wildcard), and every dataset's
+    for a job that is not one dataset's. The job is planned as in the whole workflow."""
+    config = _two_datasets(tmp_path)
+    every = _batch_rules(tmp_path, config)
+    own = {"spk": {r for r in every if re.fullmatch(r"[a-z_]+_spk_\d+", r)}}
+    own["spk_x"] = every - own["spk"]
+    assert len(own["spk"]) == len(own["spk_x"]) == 4 + 5 * 2, every
+    assert _batch_rules(tmp_path, config, "track_spk_x_1:") == own["spk_x"]
+    assert _batch_rules(tmp_path, config, "error_figures_spk_0:") == own["spk"]
+    assert _batch_rules(tmp_path, config, "fit:dataset=spk_x") == own["spk_x"]
+    assert _batch_rules(tmp_path, config, "fit:dataset=spk", "evaluate_spk_x_1:") == every
+    assert _batch_rules(tmp_path, config, "datasets_summary:") == every
+    assert _batch_rules(tmp_path, config, "all:") == every
+    job = ("--allowed-rules", "track_spk_x_0", "--force", "--target-jobs", "track_spk_x_0:")
+    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", *job))
+    assert plan == {"track_spk_x_0": 1, "total": 1}, plan

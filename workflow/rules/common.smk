@@ -6,6 +6,7 @@
 import copy
 import importlib.util
 import re
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -207,9 +208,16 @@ def batched(items, size):
     return [items[i : i + size] for i in range(0, len(items), size)]
 
 
+#: The stages whose rules are one per batch of clips, each named by batch_rule.
+BATCH_STAGES = ("track", "speech_figure", "synthesize", "render", "evaluate", "error_figures")
+
+
 def batch_rule(stage, d, b):
     """The name of the rule of ``stage`` doing batch ``b`` of dataset ``d`` (one rule per
-    batch: Snakemake rules name their outputs, and a batch's outputs are its clips' files)."""
+    batch: Snakemake rules name their outputs, and a batch's outputs are its clips' files).
+    ``stage`` is one of BATCH_STAGES, by which batch_rule_datasets finds a job's dataset."""
+    if stage not in BATCH_STAGES:
+        raise WorkflowError(f"batch_rule: stage {stage!r} is not in BATCH_STAGES {BATCH_STAGES}.")
     return f"{stage}_{d.rule_stem}_{b}"
 
 
@@ -258,7 +266,59 @@ def load_datasets():
 DATASETS = load_datasets()
 #: True when the config lists ``datasets:`` (then results/summary/ compares them).
 MULTI = bool(config["datasets"])
-ALL_CLIPS = sorted({c for d in DATASETS.values() for c in d.clips.index})
+def target_jobs(argv):
+    """The jobs of ``--target-jobs`` on a Snakemake command line ``argv``, as (rule,
+    {wildcard: value}); none without it. Snakemake starts each cluster job's Snakemake with
+    the job's own (``rule:wildcard=value,...``); the workflow reads them while it is parsed,
+    before Snakemake hands its own copy to the workflow."""
+    entries, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg.startswith("--target-jobs="):
+            entries.append(arg.split("=", 1)[1])
+        elif arg == "--target-jobs":
+            while i + 1 < len(argv) and not argv[i + 1].startswith("-"):
+                entries.append(argv[i + 1])
+                i += 1
+        i += 1
+    jobs = []
+    for entry in entries:
+        name, _, wildcards = entry.partition(":")
+        pairs = (kv.split("=", 1) for kv in wildcards.split(",") if "=" in kv)
+        jobs.append((name, {k: v.strip("'\"") for k, v in pairs}))
+    return jobs
+
+
+def batch_rule_datasets(jobs):
+    """The datasets whose batch rules this Snakemake process defines: every dataset, except
+    when it runs given ``jobs`` (target_jobs: a cluster job, where Snakemake parses the
+    workflow again for its one job, twice, in the batch script and in the job step). Those
+    jobs need only their own rules, so the batch rules of the other datasets, most of a
+    many-speaker parse, are left out there. A job of a batch rule, or of a rule with a
+    ``{dataset}`` wildcard, names its dataset; any other job (``all``, the summary across
+    datasets, the demo clip) gets every dataset's."""
+    if not jobs:
+        return list(DATASETS.values())
+    stages = "|".join(BATCH_STAGES)
+    chosen = {}
+    for job_rule, wildcards in jobs:
+        name = wildcards.get("dataset")
+        if name not in DATASETS:
+            name = next(
+                (
+                    d.name
+                    for d in DATASETS.values()
+                    if re.fullmatch(rf"(?:{stages})_{re.escape(d.rule_stem)}_\d+", job_rule)
+                ),
+                None,
+            )
+        if name is None:
+            return list(DATASETS.values())
+        chosen[name] = DATASETS[name]
+    return list(chosen.values())
+
+
+BATCH_DATASETS = batch_rule_datasets(target_jobs(sys.argv))
 
 
 # Each wildcard constrained once, by pattern (the schemas' patterns for names).

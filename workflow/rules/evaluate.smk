@@ -29,7 +29,7 @@ rule baselines:
         "../scripts/baselines.py"
 
 
-for d in DATASETS.values():
+for d in BATCH_DATASETS:
     for b, batch in enumerate(d.test_batches):
 
         rule:

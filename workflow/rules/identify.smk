@@ -50,7 +50,7 @@ rule fit:
 
 # The speech input as the model sees it, for the test clips only (where a person looks),
 # one job per batch of test clips.
-for d in DATASETS.values():
+for d in BATCH_DATASETS:
     for b, batch in enumerate(d.test_batches):
 
         rule:

@@ -1,5 +1,5 @@
 # Side-by-side videos and the Fig. 4 filmstrips, one job per batch of test clips.
-for d in DATASETS.values():
+for d in BATCH_DATASETS:
     for b, batch in enumerate(d.test_batches):
 
         rule:

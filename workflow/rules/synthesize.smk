@@ -1,5 +1,5 @@
 # The test clips' motion from their speech, one job per batch of test clips (jobs.test_clips).
-for d in DATASETS.values():
+for d in BATCH_DATASETS:
     for b, batch in enumerate(d.test_batches):
 
         rule:

@@ -3,7 +3,7 @@
 # the reference's point set (registration across clips). Outputs stay per clip (CLIP_FILES
 # tracks, tracks_stats and tracked_points in common.smk); the tracked points are drawn for
 # the reference and the test clips, not for each of a corpus' training clips.
-for d in DATASETS.values():
+for d in BATCH_DATASETS:
     for b, batch in enumerate(d.track_batches):
 
         rule:
