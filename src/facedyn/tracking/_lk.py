@@ -134,12 +134,25 @@ def patches(img: NDArray[np.uint8], pts: NDArray[np.floating], half: int) -> NDA
     return out.reshape(l, k, k).astype(np.float32)
 
 
+def centred(p: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Patches (l, k, k) as rows (l, k * k) minus their means, and the rows' sums of squares:
+    the half of :func:`ncc` that depends on one side only (kept for patches used again)."""
+    c = p.reshape(p.shape[0], -1).astype(np.float64)
+    c = c - c.mean(axis=1, keepdims=True)
+    return c, (c * c).sum(axis=1)
+
+
+def ncc_centred(
+    a: tuple[NDArray[np.float64], NDArray[np.float64]],
+    b: tuple[NDArray[np.float64], NDArray[np.float64]],
+) -> NDArray[np.float64]:
+    """:func:`ncc` of paired patches given as :func:`centred` of each side."""
+    (ca, sa), (cb, sb) = a, b
+    den = np.sqrt(sa * sb)
+    num = (ca * cb).sum(axis=1)
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+
+
 def ncc(a: NDArray[np.float32], b: NDArray[np.float32]) -> NDArray[np.float64]:
     """Normalised cross-correlation of paired patches (l, k, k), in [-1, 1] (0 if flat)."""
-    a = a.reshape(a.shape[0], -1).astype(np.float64)
-    b = b.reshape(b.shape[0], -1).astype(np.float64)
-    a = a - a.mean(axis=1, keepdims=True)
-    b = b - b.mean(axis=1, keepdims=True)
-    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
-    num = (a * b).sum(axis=1)
-    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+    return ncc_centred(centred(a), centred(b))

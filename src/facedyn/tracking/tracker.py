@@ -405,7 +405,8 @@ class _Segment:
         self.prev_gray = gray
         self.prev_pts = pts.astype(np.float32)
         self.prev_valid = measured.copy()
-        self.prev_patches = self.anchor_patches.copy()
+        # the previous frame's patches, centred (_lk.centred: the frame-to-frame NCC reuses them)
+        self.prev_centred = _lk.centred(self.anchor_patches)
         self.disagree = np.zeros(n, np.int64)
         self.streak = np.zeros(n, np.int64)
         self.lmk_map = None
@@ -838,7 +839,8 @@ class _Tracker:
         # appearance: the patch here against the previous frame's (taken at the chained
         # estimate there: one patch extraction per frame)
         here = _lk.patches(gray, fwd, half)
-        ncc_ff = _lk.ncc(seg.prev_patches, here)
+        here_c = _lk.centred(here)
+        ncc_ff = _lk.ncc_centred(seg.prev_centred, here_c)
         chain_ok = status & (fb <= fb_thr) & (ncc_ff >= p.ncc_threshold)
         self.fails["status"] += int((prev_ok & ~status).sum())
         self.fails["fb"] += int((prev_ok & status & (fb > fb_thr)).sum())
@@ -1001,8 +1003,9 @@ class _Tracker:
         # estimate is not the chained one (refined, re-validated, filled), take them again
         moved = np.flatnonzero(np.abs(cur - fwd).max(axis=1) > 0.05)
         if moved.size:
-            here[moved] = _lk.patches(gray, cur[moved], half)
-        seg.prev_patches = here
+            c, ss = _lk.centred(_lk.patches(gray, cur[moved], half))
+            here_c[0][moved], here_c[1][moved] = c, ss
+        seg.prev_centred = here_c
         seg.n += 1
         if split:
             self.segments.append([seg.start, int(t)])
