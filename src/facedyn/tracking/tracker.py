@@ -245,25 +245,29 @@ def _region_garbage(
         return False
     crop = image[y0:y1, x0:x1]
     rows, cols = (y1 - y0) // _MB, (x1 - x0) // _MB
-    if crop.ndim == 3:
-        yuv = cv2.cvtColor(crop, cv2.COLOR_RGB2YUV)
-        luma = cv2.extractChannel(yuv, 0)
-        # |Y - 128|, |U - 128|, |V - 128| (exact in uint8); the chroma's block means
-        dev = cv2.absdiff(yuv, (128.0, 128.0, 128.0, 0.0))
-        chroma = _block_means(dev.astype(np.float32), rows, cols)[:, :, 1:]
-        neutral = (chroma < _GREY_CHROMA).all(axis=2)
-    else:
-        luma = np.ascontiguousarray(crop)
-        neutral = np.ones((rows, cols), bool)
-    # in a picture with colour, grey fill is decoder garbage; in a black-and-white one only
-    # exact fill is (grey skin must not count)
-    tol, flat = (_GREY_TOL, _GREY_STD) if not neutral.all() else (2.0, 0.5)
+    yuv = cv2.cvtColor(crop, cv2.COLOR_RGB2YUV) if crop.ndim == 3 else None
+    luma = cv2.extractChannel(yuv, 0) if yuv is not None else np.ascontiguousarray(crop)
     lf = luma.astype(np.float32)
     mean = _block_means(lf, rows, cols)
     var = _block_means(lf * lf, rows, cols) - mean * mean
-    fill = neutral & (np.abs(mean - 128.0) < tol) & (var < flat * flat)
-    if fill.sum() >= 2 and fill.mean() > _GREY_MAX:
-        return True
+    # a fill block is grey and flat by the loose test (colour pictures) or the strict one
+    # (black-and-white); the strict one implies the loose one, so with fewer than two loose
+    # candidates there is no fill whatever the chroma says, and the chroma is not computed
+    loose = (np.abs(mean - 128.0) < _GREY_TOL) & (var < _GREY_STD * _GREY_STD)
+    if int(loose.sum()) >= 2:
+        if yuv is not None:
+            # |Y - 128|, |U - 128|, |V - 128| (exact in uint8); the chroma's block means
+            dev = cv2.absdiff(yuv, (128.0, 128.0, 128.0, 0.0))
+            chroma = _block_means(dev.astype(np.float32), rows, cols)[:, :, 1:]
+            neutral = (chroma < _GREY_CHROMA).all(axis=2)
+        else:
+            neutral = np.ones((rows, cols), bool)
+        # in a picture with colour, grey fill is decoder garbage; in a black-and-white one
+        # only exact fill is (grey skin must not count)
+        tol, flat = (_GREY_TOL, _GREY_STD) if not neutral.all() else (2.0, 0.5)
+        fill = neutral & (np.abs(mean - 128.0) < tol) & (var < flat * flat)
+        if fill.sum() >= 2 and fill.mean() > _GREY_MAX:
+            return True
     # mean absolute luma step between neighbouring pixels, overall and across block edges
     ch, cw = luma.shape
     l1 = cv2.NORM_L1
