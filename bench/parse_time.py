@@ -2,7 +2,8 @@
 34-speaker config, against Snakemake's own start-up (``snakemake --version``, the floor no
 workflow can go under) and the dry run of a one-rule workflow (the floor of a dry run: it adds
 the imports of the installed executor plugins; the SLURM plugin imports pandas). Also the jobs
-each plan holds and how many reach SLURM (the rest are ``localrules``).
+each plan holds and how many reach SLURM (the rest are ``localrules``), and what one cluster
+job's own Snakemake takes to parse the 34-speaker workflow and plan its job.
 
     .venv/bin/python bench/parse_time.py [--repeat 3]
 
@@ -90,13 +91,18 @@ def main() -> None:
         # a fresh working folder (no results yet) that sees the repository's config and data
         for name in ("config", "data"):
             (Path(tmp) / name).symlink_to(REPO / name)
-        for name, config in (
-            ("config/grid.yaml (240 clips)", REPO / "config/grid.yaml"),
-            ("config/grid_all.yaml (34 x 240 clips)", all_speakers_config(Path(tmp))),
+        every = all_speakers_config(Path(tmp))
+        # a cluster job's Snakemake: started for its one job (as the SLURM plugin starts it,
+        # twice a job), here the tracking of a batch of speaker 5's clips
+        job = ["--target-jobs", "track_grid_s5_0:", "--allowed-rules", "track_grid_s5_0"]
+        for name, config, extra in (
+            ("config/grid.yaml (240 clips)", REPO / "config/grid.yaml", []),
+            ("config/grid_all.yaml (34 x 240 clips)", every, []),
+            ("one cluster job of the 34-speaker plan (a tracking batch)", every, job),
         ):
             cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "--configfile", str(config)]
             cmd += ["--dry-run", "--quiet", "rules", "--cores", "1", "--directory", tmp]
-            seconds, text = timed(cmd, args.repeat)
+            seconds, text = timed([*cmd, *extra, *(["--force"] if extra else [])], args.repeat)
             rows.append((name, seconds, *plan(text)))
     print(f"| dry run (best of {args.repeat}) | wall s | jobs | jobs on SLURM |")
     print("|---|---|---|---|")
