@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -126,6 +127,13 @@ def run_snakemake(work: Path, config: Path, *extra: str) -> subprocess.Completed
         env=snakemake_env(),
         timeout=900,
     )
+
+
+def job_counts(out: subprocess.CompletedProcess) -> dict[str, int]:
+    """{rule: jobs} of a dry run's job table (with its ``total``); the run must have succeeded."""
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text[-3000:]
+    return {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", text, re.M)}
 
 
 def outputs(work: Path) -> list[str]:
@@ -301,6 +309,7 @@ def wf() -> SimpleNamespace:
         cmd=snakemake_cmd,
         env=snakemake_env,
         run=run_snakemake,
+        job_counts=job_counts,
         outputs=outputs,
         compare_runs=compare_runs,
         second_demo_clip=second_demo_clip,

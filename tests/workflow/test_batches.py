@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import REPO, run_snakemake
+from conftest import REPO, job_counts, run_snakemake
 
 CLIPS = ["c0", "c1", "c2", "c3", "c4", "c5", "c6"]  # c0 the reference; c5, c6 test
 TEST = {"c5", "c6"}
@@ -31,14 +31,9 @@ def _config(work: Path, jobs: dict | None = None, rows: list[str] | None = None)
     return path
 
 
-def _plan(out) -> dict[str, int]:
-    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
-    return {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", out.stdout + out.stderr, re.M)}
-
-
 def test_clips_are_tracked_and_tested_in_batches(tmp_path):
     config = _config(tmp_path, {"track_clips": 2, "test_clips": 1})
-    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules"))
+    plan = job_counts(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules"))
     # the reference alone, then the 6 others two by two
     assert sorted(k for k in plan if k.startswith("track_")) == [f"track_spk_{b}" for b in range(4)]
     for stage in ("synthesize", "render", "evaluate", "error_figures", "speech_figure"):
@@ -54,7 +49,9 @@ def test_one_clip_plans_the_reference_and_its_own_batch(tmp_path):
     config = _config(tmp_path, {"track_clips": 2, "test_clips": 1})
     target = "results/spk/clips/c3/tracks.npz"
     out = run_snakemake(tmp_path, config, "--dry-run", target)
-    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", "--", target))
+    plan = job_counts(
+        run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", "--", target)
+    )
     assert plan == {"track_spk_0": 1, "track_spk_2": 1, "total": 2}, plan
     text = out.stdout + out.stderr
     # batch 2 (c3, c4) reads the reference's tracks and writes both clips' files
@@ -63,7 +60,7 @@ def test_one_clip_plans_the_reference_and_its_own_batch(tmp_path):
 
 
 def test_default_batches_on_the_demo_config(tmp_path):
-    plan = _plan(run_snakemake(tmp_path, _config(tmp_path), "--dry-run", "--quiet", "rules"))
+    plan = job_counts(run_snakemake(tmp_path, _config(tmp_path), "--dry-run", "--quiet", "rules"))
     assert [k for k in plan if k.startswith("track_")] == ["track_spk_0", "track_spk_1"]
     assert [k for k in plan if k.startswith("evaluate_")] == ["evaluate_spk_0"]
 
@@ -127,5 +124,5 @@ def test_a_cluster_job_defines_its_own_datasets_batch_rules_only(tmp_path):
     assert _batch_rules(tmp_path, config, "datasets_summary:") == every
     assert _batch_rules(tmp_path, config, "all:") == every
     job = ("--allowed-rules", "track_spk_x_0", "--force", "--target-jobs", "track_spk_x_0:")
-    plan = _plan(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", *job))
+    plan = job_counts(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", *job))
     assert plan == {"track_spk_x_0": 1, "total": 1}, plan

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import TWO_DATASETS, run_snakemake, write_two_dataset_config
+from conftest import TWO_DATASETS, job_counts, run_snakemake, write_two_dataset_config
 from scipy import stats
 
 A, B = TWO_DATASETS
@@ -88,14 +88,13 @@ def _dry_run(tmp_path, second_clip, edit):
 
 def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
     out = _dry_run(tmp_path, second_clip, lambda cfg: None)
-    assert out.returncode == 0, out.stderr[-3000:]
-    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", out.stdout + out.stderr, re.M))
+    counts = job_counts(out)
     # one tracking job per dataset (one clip each: the reference alone), named per dataset
     track = [k for k in counts if k.startswith("track_")]
     assert sorted(track) == ["track_spk_a_0", "track_spk_b_0"], counts
-    assert counts["fit"] == counts["metrics_summary"] == "2"
-    assert counts["sweep_point"] == "2" and counts["sweep_summary"] == "1"  # spk_a only
-    assert counts["datasets_summary"] == "1"
+    assert counts["fit"] == counts["metrics_summary"] == 2
+    assert counts["sweep_point"] == 2 and counts["sweep_summary"] == 1  # spk_a only
+    assert counts["datasets_summary"] == 1
 
 
 @pytest.mark.parametrize(

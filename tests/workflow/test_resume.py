@@ -8,7 +8,6 @@ and what follows it, not the whole workflow again."""
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -35,20 +34,14 @@ def _without_job(ref: Path, dest: Path, job: dict) -> None:
         (dest / rel).unlink()
 
 
-def _planned_rules(out: subprocess.CompletedProcess) -> set[str]:
-    """The rules of a dry run's job table."""
-    assert out.returncode == 0, out.stderr[-4000:]
-    text = out.stdout + out.stderr
-    return {k for k in re.findall(r"^(\w+)\s+\d+$", text, re.M)} - {"total", "job"}
-
-
 @pytest.mark.parametrize("job", [RENDER], ids=["render"])
 def test_interrupted_run_resumes_to_the_same_outputs(reference_run, wf, tmp_path, job):
     ref, _ = reference_run
     _without_job(ref, tmp_path, job)
     config = wf.write_tiny_config(tmp_path)
     # the copy needs exactly the removed job (and the target `all`): nothing else reruns
-    assert _planned_rules(wf.run(tmp_path, config, "--dry-run")) == {"render_tiny_0", "all"}
+    planned = set(wf.job_counts(wf.run(tmp_path, config, "--dry-run"))) - {"total"}
+    assert planned == {"render_tiny_0", "all"}, planned
     proc = subprocess.Popen(
         wf.cmd(tmp_path, config),
         stdout=subprocess.PIPE,

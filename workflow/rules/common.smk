@@ -266,6 +266,8 @@ def load_datasets():
 DATASETS = load_datasets()
 #: True when the config lists ``datasets:`` (then results/summary/ compares them).
 MULTI = bool(config["datasets"])
+
+
 def target_jobs(argv):
     """The jobs of ``--target-jobs`` on a Snakemake command line ``argv``, as (rule,
     {wildcard: value}); none without it. Snakemake starts each cluster job's Snakemake with
