@@ -6,7 +6,10 @@ Prints, on one core (``cv2.setNumThreads(1)``), at 640x480 with a 200-point mesh
 - frames/s of :func:`facedyn.render.texture.warp_piecewise_affine` on a moving mesh,
 - frames/s of ``skimage.transform.PiecewiseAffineTransform`` + ``skimage.transform.warp``,
 - their ratio and the mean absolute difference of the two images inside the mesh,
-- ms per frame of :meth:`TextureRenderer.render` including the JPEG decode of the texture.
+- ms per frame of :meth:`TextureRenderer.render` including the JPEG decode of the texture,
+- ms per frame and file size of the H.264 encoding of a 1280x480 side-by-side video (as
+  :func:`facedyn.render.texture.render_video` writes it) with its preset ``veryfast`` against
+  ``medium`` (the preset of :func:`facedyn.io.media.write_video`), both at crf 18.
 
 Wall-clock figures are best of 3 passes; on a shared machine the process-CPU-time figures
 (also printed) are the better measure of the code itself.
@@ -15,13 +18,16 @@ Wall-clock figures are best of 3 passes; on a shared machine the process-CPU-tim
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 from scipy.spatial import Delaunay
 from skimage.transform import PiecewiseAffineTransform, warp
 
+from facedyn.io.media import write_video
 from facedyn.render.texture import (
     TextureRenderer,
     rasterize_mesh,
@@ -148,6 +154,24 @@ def main() -> None:
         renderer.render(q)
     per = (time.perf_counter() - t0) / 50 * 1e3
     print(f"TextureRenderer.render, texture already decoded (cached): {per:.2f} ms/frame")
+
+    # the side-by-side video of the render rule: the actual frame | the synthesized one
+    side = [
+        np.hstack([train_frames[i % n_train], renderer.render(q)]) for i, q in enumerate(queries)
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in ("veryfast", "medium"):
+            out = Path(tmp) / f"{preset}.mp4"
+            best = np.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                write_video(out, side, 60.0, preset=preset)
+                best = min(best, time.perf_counter() - t0)
+            print(
+                f"H.264 1280x480, crf 18, preset {preset:8s}: "
+                f"{best / len(side) * 1e3:5.2f} ms/frame, "
+                f"{out.stat().st_size / 1024:.0f} KiB for {len(side)} frames"
+            )
 
 
 if __name__ == "__main__":

@@ -350,6 +350,7 @@ def render_video(
     actual_points: ArrayLike | None = None,
     draw: bool = False,
     progress: bool = False,
+    preset: str = "veryfast",
 ) -> None:
     """Write the textured face for ``points`` as H.264 with ``audio`` as its AAC sound track.
 
@@ -371,6 +372,10 @@ def render_video(
         Draw the synthesized (red) and tracked (green) points.
     progress : bool, default False
         A progress bar over the rendered frames.
+    preset : str, default "veryfast"
+        x264 preset, at :func:`facedyn.io.media.write_video`'s quality (crf 18), as the live
+        MP4 (:class:`facedyn.synthesis.live.LiveParams`): a 1280x480 side-by-side video is
+        encoded 2.5 times faster than with ``medium``, in a file no larger (bench/render.py).
 
     Raises
     ------
@@ -405,4 +410,4 @@ def render_video(
                     act = draw_points(act, np.asarray(actual_points)[t], (40, 220, 40))
             yield np.hstack([label_frame(act, "actual"), label_frame(img, "synthesized")])
 
-    write_video(out, frames(), model.fps, audio=audio)
+    write_video(out, frames(), model.fps, audio=audio, preset=preset)
