@@ -159,15 +159,20 @@ def variogram_score(
     i, j = np.triu_indices(d, k=1)
 
     def power(v: NDArray[np.float64]) -> NDArray[np.float64]:
-        v = np.abs(v)
-        return np.sqrt(v) if p == 0.5 else v**p
+        v = np.abs(v, out=v)  # v is a new array of differences
+        return np.sqrt(v, out=v) if p == 0.5 else v**p
 
     out = np.full(T, np.nan)
     chunk = max(1, int(2_000_000 // max(1, S * i.size)))
     for a in range(0, T, chunk):
         b = min(T, a + chunk)
         vy = power(y[a:b, i] - y[a:b, j])  # (n, pairs)
-        vx = power(x[:, a:b, i] - x[:, a:b, j]).mean(axis=0)
+        # the mean over the samples, one sample at a time: the sum in the order of
+        # mean(axis=0) (the same bits), on arrays S times smaller (twice as fast)
+        vx = power(x[0, a:b][:, i] - x[0, a:b][:, j])
+        for k in range(1, S):
+            vx += power(x[k, a:b][:, i] - x[k, a:b][:, j])
+        vx /= S
         pw = w[a:b, i] & w[a:b, j]
         n = pw.sum(axis=1)
         total = np.sum(np.where(pw, (vy - vx) ** 2, 0.0), axis=1)
