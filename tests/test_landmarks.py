@@ -456,13 +456,23 @@ def talking_dir():
     return d
 
 
+#: {video path: the landmarks of its every frame}, tracked once for this module's tests.
+_TRACKED: dict[str, list] = {}
+
+
+def _tracked_landmarks(backend, path: Path) -> list:
+    from facedyn.io.media import iter_frames
+
+    if str(path) not in _TRACKED:
+        _TRACKED[str(path)] = list(backend.track_landmarks(iter_frames(path)))
+    return _TRACKED[str(path)]
+
+
 @pytest.mark.data
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TALKING))
 def test_real_videos_face_found_and_lip_range(backend, talking_dir, name):
-    from facedyn.io.media import iter_frames
-
-    lms = list(backend.track_landmarks(iter_frames(talking_dir / name)))
+    lms = _tracked_landmarks(backend, talking_dir / name)
     keep = np.setdiff1d(np.arange(len(lms)), TALKING[name])
     found = np.array([lms[i] is not None for i in keep])
     assert found.mean() >= 0.95, f"{name}: face on {found.mean():.1%} of frames"
@@ -486,20 +496,21 @@ def test_kitchen_tracker_follows_the_jump_cuts(backend, talking_dir):
     from facedyn.io.media import iter_frames
 
     path = talking_dir / "kitchen_vertical_20s.mp4"
-    prev = None
-    with backend.LandmarkTracker() as tracker:
-        for i, frame in enumerate(iter_frames(path, 0, 436)):
-            lm = tracker.update(frame)
-            if i in (67, 68, 432, 433):
-                ref = backend.detect_landmarks(frame)
-                iod = fl.face_size(ref).interocular
-                off = np.sqrt(np.mean(np.sum((lm.points - ref.points) ** 2, 1))) / iod
-                # measured 0.04-0.045; on ordinary frames track and detect differ by 0.03-0.05
-                assert off < 0.08, f"frame {i}: {off:.3f} IOD from a fresh detection"
-                if i == 432:
-                    step = np.sqrt(np.mean(np.sum((lm.points - prev.points) ** 2, 1))) / iod
-                    assert step > 0.2, f"frame 432 moved only {step:.3f} IOD"
-            prev = lm
+    # the tracker's landmarks of every frame (it only looks back: a frame's landmarks are the
+    # same whether the run stops there or goes on), shared with the test above
+    lms = _tracked_landmarks(backend, path)
+    cut = (67, 68, 432, 433)
+    frames = {i: f for i, f in enumerate(iter_frames(path, 0, cut[-1] + 1)) if i in cut}
+    for i in cut:
+        lm = lms[i]
+        ref = backend.detect_landmarks(frames[i])
+        iod = fl.face_size(ref).interocular
+        off = np.sqrt(np.mean(np.sum((lm.points - ref.points) ** 2, 1))) / iod
+        # measured 0.04-0.045; on ordinary frames track and detect differ by 0.03-0.05
+        assert off < 0.08, f"frame {i}: {off:.3f} IOD from a fresh detection"
+        if i == 432:
+            step = np.sqrt(np.mean(np.sum((lm.points - lms[i - 1].points) ** 2, 1))) / iod
+            assert step > 0.2, f"frame 432 moved only {step:.3f} IOD"
 
 
 @pytest.mark.data

@@ -8,7 +8,7 @@ the environment points a documented make variable at one (``PYTEST_ARGS=`` for `
 archives made here from ../shared's GRID files); the command line itself is the README's.
 ``make demo`` runs as it is, on config/config.yaml: the README's demo table is what it gives
 (bench/eval_tables.py --readme). The files a user would bring (``take1.mp4`` ...) are made from
-the demo clip (its first 6 s).
+the demo clip (its first 4 s).
 """
 
 from __future__ import annotations
@@ -80,8 +80,8 @@ def _own_clips(clone: Path) -> None:
     demo = clone / "data/demo"
     frames, info = read_video(demo / "demo.mp4")
     x, rate = sf.read(demo / "demo.wav", dtype="float32")
-    # each take is the demo clip's first 6 s (its sound in the video, or beside it)
-    take, speech = frames[: round(6 * info.fps)], x[: 6 * rate]
+    # each take is the demo clip's first 4 s (its sound in the video, or beside it)
+    take, speech = frames[: round(4 * info.fps)], x[: 4 * rate]
     write_video(clone / "take1.mp4", take, info.fps, audio=Audio(speech, rate))
     shutil.copy(clone / "take1.mp4", clone / "take3.mp4")
     sf.write(clone / "take2.wav", speech, rate)
@@ -93,8 +93,10 @@ def _own_clips(clone: Path) -> None:
     cfg = yaml.safe_load((clone / "config/config.yaml").read_text())
     cfg.update(dataset="me", clips="my_clips.tsv")
     cfg["tracking"].update(max_points=60, min_points=20)
+    cfg["model"]["horizon"] = 8  # 120 training frames: the default 10 leaves too few windows
     cfg["synthesis"]["samples"] = 2
-    cfg["evaluate"].update(sippy=False, filmstrip_frames=3)
+    # the scores' samples and resamples of tests/workflow/conftest.py's tiny config
+    cfg["evaluate"].update(sippy=False, filmstrip_frames=3, samples=4, bootstrap=200)
     cfg["sweep"] = {"n_det": [], "n_stoch": [], "u_dim": []}
     (clone / "my.yaml").write_text(yaml.safe_dump(cfg))
 
