@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -53,17 +54,44 @@ def test_imported_modules(code, text, package, found):
     assert code.imported_modules(text, package, modules) == found
 
 
+#: Run in one interpreter that has not imported facedyn: each adapter's top-level imports
+#: (argv: a JSON list of [name, import lines]) with no facedyn module loaded before them,
+#: printing {name: the facedyn modules they loaded}. Third-party modules stay loaded between
+#: adapters (whether numpy was imported before does not change what facedyn imports), so
+#: the heavy libraries are imported once, not once an adapter.
+_PROBE = """
+import json, sys
+out = {}
+for name, lines in json.loads(sys.argv[1]):
+    for m in [m for m in sys.modules if m == "facedyn" or m.startswith("facedyn.")]:
+        del sys.modules[m]
+    exec(lines, {})
+    out[name] = sorted(m for m in sys.modules if m == "facedyn" or m.startswith("facedyn."))
+print(json.dumps(out))
+"""
+
+
 def test_every_module_an_adapter_imports_is_in_its_hash(code, package):
-    """What the adapter's imports load (sys.modules of a fresh interpreter) is a part of
-    what the hash covers (imports in functions and class paths are there too)."""
-    for script in sorted(SCRIPTS.glob("*.py")):
+    """What the adapter's imports load (the facedyn modules in sys.modules after them, with
+    none loaded before) is a part of what the hash covers (imports in functions and class
+    paths are there too)."""
+    scripts = sorted(SCRIPTS.glob("*.py"))
+    probes = []
+    for script in scripts:
         tree = ast.parse(script.read_text())
         imports = [ast.unparse(n) for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
-        probe = "\n".join([*imports, "import sys", "print(*sorted(sys.modules))"])
-        out = subprocess.run(
-            [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=300
-        )
-        loaded = {m for m in out.stdout.split() if m == "facedyn" or m.startswith("facedyn.")}
+        probes.append([script.name, "\n".join(imports)])
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, json.dumps(probes)],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
+    loaded_by = json.loads(out.stdout.strip().splitlines()[-1])
+    assert sorted(loaded_by) == [s.name for s in scripts]
+    for script in scripts:
+        loaded = set(loaded_by[script.name])
         reachable = code.reachable(package, script.read_text())
         assert loaded, script.name
         assert loaded <= reachable, (script.name, sorted(loaded - reachable))
