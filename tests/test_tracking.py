@@ -416,6 +416,22 @@ def test_template_brings_points_back_after_an_appearance_change(rng):
     assert tr.valid[-10:].mean() > 0.95
 
 
+def test_frame_to_frame_ncc_from_integer_moments_is_the_ncc(rng):
+    """The frame-to-frame appearance check takes the NCC from exact integer sums of the uint8
+    patches (_lk.patch_rows, _lk.moments): the patches and the correlations of _lk.ncc."""
+    from facedyn.tracking import _lk
+
+    img = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    pts = rng.uniform(-5.0, 165.0, (50, 2)).astype(np.float32)  # some near or past the edge
+    a, b = _lk.patches(img, pts, 7), _lk.patches(img, pts[::-1] + 0.3, 7)
+    b[0] = 128.0  # a flat patch: NCC 0
+    rows = _lk.patch_rows(img, pts, 7)
+    assert rows.dtype == np.uint8 and np.array_equal(rows.reshape(a.shape), a)
+    got = _lk.ncc_moments(_lk.moments(rows), _lk.moments(b))
+    np.testing.assert_allclose(got, _lk.ncc(a, b), rtol=0, atol=1e-12)
+    assert got[0] == 0.0 and np.isclose(_lk.ncc_moments(_lk.moments(a), _lk.moments(a)), 1).all()
+
+
 # ------------------------------------------------------------------------- real recordings
 def _talking(name: str):
     import os

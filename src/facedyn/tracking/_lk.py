@@ -116,22 +116,50 @@ def patches(img: NDArray[np.uint8], pts: NDArray[np.floating], half: int) -> NDA
     row, at 2.5 times the cost).
     """
     k = 2 * half + 1
+    return patch_rows(img, pts, half).reshape(-1, k, k).astype(np.float32)
+
+
+def patch_rows(img: NDArray[np.uint8], pts: NDArray[np.floating], half: int) -> NDArray[np.uint8]:
+    """The patches of :func:`patches` as they come from ``cv2.remap``: rows (l, k * k) of
+    uint8 (what :func:`moments` takes)."""
+    k = 2 * half + 1
     l = pts.shape[0]
     if l == 0:
-        return np.zeros((0, k, k), np.float32)
+        return np.zeros((0, k * k), np.uint8)
     off = np.arange(-half, half + 1, dtype=np.float32)
-    mx = np.empty((l, k, k), np.float32)
-    my = np.empty((l, k, k), np.float32)
-    mx[...] = (np.asarray(pts[:, 0], np.float32)[:, None] + off)[:, None, :]
-    my[...] = (np.asarray(pts[:, 1], np.float32)[:, None] + off)[:, :, None]
-    out = cv2.remap(
-        img,
-        mx.reshape(l, k * k),
-        my.reshape(l, k * k),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return out.reshape(l, k, k).astype(np.float32)
+    # row i of the maps: x = pts[i, 0] + off repeated k times, y = pts[i, 1] + each off k times
+    mx = np.tile(np.asarray(pts[:, 0], np.float32)[:, None] + off, (1, k))
+    my = np.repeat(np.asarray(pts[:, 1], np.float32)[:, None] + off, k, axis=1)
+    return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def moments(p: NDArray) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.int64]]:
+    """Patches (l, k, k) or rows (l, k * k) of integer grey levels (as :func:`patches` and
+    :func:`patch_rows` give) as int32 rows, their sums and their sums of squares: the half of
+    :func:`ncc_moments` that depends on one side only. Integer arithmetic, so exact (a row of
+    up to 33 000 pixels stays within int32)."""
+    p = np.asarray(p)
+    rows = p.reshape(p.shape[0], int(np.prod(p.shape[1:])))
+    x = rows.astype(np.int32)
+    if rows.dtype == np.uint8 and rows.shape[0]:
+        s = cv2.reduce(rows, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).reshape(-1).astype(np.int64)
+    else:
+        s = x.sum(axis=1, dtype=np.int64)
+    return x, s, np.einsum("ij,ij->i", x, x).astype(np.int64)
+
+
+def ncc_moments(
+    a: tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.int64]],
+    b: tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.int64]],
+) -> NDArray[np.float64]:
+    """:func:`ncc` of paired patches given as :func:`moments` of each side: the same
+    correlation, from exact integer sums (n sum ab - sum a sum b over the root of the product
+    of n sum a^2 - (sum a)^2 and the same of b), rounded once instead of per pixel."""
+    (xa, sa, qa), (xb, sb, qb) = a, b
+    n = xa.shape[1]
+    num = n * np.einsum("ij,ij->i", xa, xb).astype(np.int64) - sa * sb
+    den = np.sqrt((n * qa - sa * sa).astype(np.float64) * (n * qb - sb * sb).astype(np.float64))
+    return np.divide(num.astype(np.float64), den, out=np.zeros(num.shape), where=den > 0)
 
 
 def centred(p: NDArray[np.floating]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -409,8 +409,8 @@ class _Segment:
         self.prev_gray = gray
         self.prev_pts = pts.astype(np.float32)
         self.prev_valid = measured.copy()
-        # the previous frame's patches, centred (_lk.centred: the frame-to-frame NCC reuses them)
-        self.prev_centred = _lk.centred(self.anchor_patches)
+        # the previous frame's patches as _lk.moments (the frame-to-frame NCC reuses them)
+        self.prev_moments = _lk.moments(self.anchor_patches)
         self.disagree = np.zeros(n, np.int64)
         self.streak = np.zeros(n, np.int64)
         self.lmk_map = None
@@ -842,9 +842,8 @@ class _Tracker:
         fb_thr = rp["fb_threshold"] + _FB_PER_PX * np.linalg.norm(fwd - seg.prev_pts, axis=1)
         # appearance: the patch here against the previous frame's (taken at the chained
         # estimate there: one patch extraction per frame)
-        here = _lk.patches(gray, fwd, half)
-        here_c = _lk.centred(here)
-        ncc_ff = _lk.ncc_centred(seg.prev_centred, here_c)
+        here_m = _lk.moments(_lk.patch_rows(gray, fwd, half))
+        ncc_ff = _lk.ncc_moments(seg.prev_moments, here_m)
         chain_ok = status & (fb <= fb_thr) & (ncc_ff >= p.ncc_threshold)
         self.fails["status"] += int((prev_ok & ~status).sum())
         self.fails["fb"] += int((prev_ok & status & (fb > fb_thr)).sum())
@@ -1007,9 +1006,10 @@ class _Tracker:
         # estimate is not the chained one (refined, re-validated, filled), take them again
         moved = np.flatnonzero(np.abs(cur - fwd).max(axis=1) > 0.05)
         if moved.size:
-            c, ss = _lk.centred(_lk.patches(gray, cur[moved], half))
-            here_c[0][moved], here_c[1][moved] = c, ss
-        seg.prev_centred = here_c
+            again = _lk.moments(_lk.patch_rows(gray, cur[moved], half))
+            for part, new in zip(here_m, again, strict=True):
+                part[moved] = new
+        seg.prev_moments = here_m
         seg.n += 1
         if split:
             self.segments.append([seg.start, int(t)])
