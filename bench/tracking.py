@@ -38,6 +38,13 @@ grid
     GRID s1: one point set for the speaker (the first clip is the reference, every other clip
     registered to it): per clip usable points, filled fraction, lip correlation, jitter in
     the aligned silences (``sil`` in the .align files).
+null
+    how far the ``real`` figures move under changes that mean nothing: the same videos
+    tracked with the Lucas-Kanade crops (``facedyn.tracking._lk``) widened by 0 to
+    ``--null-px`` px. A crop only has to hold the pyramid's reach, but the pyramid of a
+    different crop differs at its borders, so the tracks differ by a little, and the figures
+    by as much as that little moves them: a change to the tracker is judged against this
+    spread, not against one run.
 
 "Silence" in the talking videos, where people hardly pause, is declared once for all of them:
 the quietest tenth of the frames (40 ms audio RMS). GRID uses its word alignments (``sil``).
@@ -362,6 +369,10 @@ LOWER_LIP = (56, 57, 58, 65, 66, 67)
 UPPER_LIP = (50, 51, 52, 61, 62, 63)
 
 
+#: The landmark detector's frames of each video lip_correlation has seen, by path.
+_LANDMARKS: dict[str, list] = {}
+
+
 def lip_correlation(tr: Tracks, frames_path, series: bool = False) -> dict:
     """Lip opening from the tracked points against the landmark detector's lip openings.
 
@@ -378,8 +389,11 @@ def lip_correlation(tr: Tracks, frames_path, series: bool = False) -> dict:
 
     if not lmk.available():
         return {}
-    with lmk.LandmarkTracker() as tracker:
-        lms = [tracker.update(f) for f in media.iter_frames(frames_path)]
+    key = str(frames_path)
+    if key not in _LANDMARKS:  # the detector's series does not depend on the tracking
+        with lmk.LandmarkTracker() as tracker:
+            _LANDMARKS[key] = [tracker.update(f) for f in media.iter_frames(frames_path)]
+    lms = _LANDMARKS[key]
     ref = lmk.detect_landmarks(tr.reference_frame)
     if ref is None:
         return {}
@@ -463,6 +477,49 @@ def bench_real() -> None:
     say()
 
 
+def _real_figures(path: Path) -> dict[str, float]:
+    """The ``real`` part's figures of one video (defaults)."""
+    tr = track(path)
+    jn, jc = jitter(tr, _silent_frames(media.read_audio(path), tr.fps, tr.n_frames))
+    lip = lip_correlation(tr, path)
+    return {
+        "usable points": tr.stats["n_usable"],
+        "cuts": len(tr.segments) - 1,
+        "filled %": 100 * tr.stats["filled_fraction"],
+        "jitter nose px": jn,
+        "jitter chin px": jc,
+        **({"lip r inner": lip["r_inner"], "lip r outer": lip["r_outer"]} if lip else {}),
+    }
+
+
+def bench_null(max_px: int) -> None:
+    from facedyn.tracking import _lk
+
+    folder = SHARED / "data" / "talking"
+    if not folder.is_dir():
+        say(f"null: {folder} not found, skipped")
+        return
+    crop = _lk._crop_rect
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in TALKING}
+    try:
+        for extra in range(max_px + 1):
+            _lk._crop_rect = lambda pts, margin, shape, e=extra: crop(pts, margin + e, shape)
+            for name in TALKING:
+                runs[name].append(_real_figures(folder / name))
+    finally:
+        _lk._crop_rect = crop
+    say(f"## Null runs: the real videos with the LK crops widened by 0..{max_px} px")
+    say()
+    say(f"| video | figure | {' | '.join(f'+{e} px' for e in range(max_px + 1))} | spread |")
+    say(f"|---|---|{'---|' * (max_px + 2)}")
+    for name, figs in runs.items():
+        for key in figs[0]:
+            vals = [f[key] for f in figs]
+            cells = " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in vals)
+            say(f"| {name} | {key} | {cells} | {max(vals) - min(vals):.3g} |")
+    say()
+
+
 def bench_grid(n_clips: int | None) -> None:
     folder = SHARED / "data" / "grid" / "s1"
     if not folder.is_dir():
@@ -523,6 +580,7 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", default=["speed", "startup", "demo", "real", "grid"])
     ap.add_argument("--grid", type=int, default=None, help="GRID clips (default all)")
     ap.add_argument("--demo-dir", type=Path, default=None)
+    ap.add_argument("--null-px", type=int, default=3, help="null: widest crop change (px)")
     ap.add_argument("--out", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -538,6 +596,8 @@ def main() -> None:
             bench_real()
         if "grid" in args.only:
             bench_grid(args.grid)
+        if "null" in args.only:
+            bench_null(args.null_px)
     if args.out:
         args.out.write_text("\n".join(OUT) + "\n")
 
