@@ -12,6 +12,11 @@ Needs ``data/grid/s1`` (``make grid SPEAKER=s1``). The 34-speaker plan is
 of s2..s34 and their videos need not exist here: only their number of rows matters to the
 plan). Every dry run works in a fresh temporary folder (nothing done yet) that sees the
 repository's config/ and data/. Best of ``--repeat`` runs, wall seconds.
+
+``--phases`` also times the parts of the 240-clip dry run from inside its process (the best
+of ``--repeat`` runs, each part's minimum): Snakemake's imports, reading the Snakefile and
+the rule files (of it, Snakemake's parser turning them into Python), and planning (building
+the DAG); the rest is the command line, the plugins and printing the plan.
 """
 
 from __future__ import annotations
@@ -53,6 +58,62 @@ def timed(cmd: list[str], repeat: int) -> tuple[float, str]:
     return best, out
 
 
+#: Run by ``--phases`` as ``python -c``, with Snakemake's arguments: Snakemake's main, with
+#: clocks around its workflow loading, its parser and its DAG building; prints them (stderr).
+_PHASES = r"""
+import sys, time
+t0 = time.perf_counter()
+import snakemake.api
+import snakemake.parser as P
+import snakemake.workflow as W
+t_import = time.perf_counter() - t0
+spent = {"snakefile": 0.0, "parser": 0.0, "dag": 0.0}
+depth = [0]
+
+
+def clocked(fn, key, outer=False):
+    def run(*a, **k):
+        depth[0] += outer
+        t = time.perf_counter()
+        try:
+            return fn(*a, **k)
+        finally:
+            depth[0] -= outer
+            if not outer or depth[0] == 0:
+                spent[key] += time.perf_counter() - t
+    return run
+
+
+W.Workflow.include = clocked(W.Workflow.include, "snakefile", outer=True)
+W.parse = clocked(P.parse, "parser")
+W.Workflow._build_dag = clocked(W.Workflow._build_dag, "dag")
+from snakemake.cli import main
+sys.argv = ["snakemake", *sys.argv[1:]]
+try:
+    main()
+finally:
+    total = time.perf_counter() - t0
+    print("PHASES", t_import, spent["snakefile"], spent["parser"], spent["dag"], total,
+          file=sys.stderr)
+"""
+
+
+def phases(cmd: list[str], repeat: int) -> dict[str, float]:
+    """{part: seconds} of one dry run (``cmd`` without the snakemake executable)."""
+    best: dict[str, float] = {}
+    keys = ("imports", "Snakefile and rule files", "of it Snakemake's parser", "planning", "total")
+    for _ in range(repeat):
+        res = subprocess.run(
+            [sys.executable, "-c", _PHASES, *cmd], cwd=REPO, capture_output=True, text=True
+        )
+        line = next((x for x in res.stderr.splitlines() if x.startswith("PHASES ")), None)
+        if line is None:
+            sys.exit(f"--phases failed:\n{res.stderr[-3000:]}")
+        for key, value in zip(keys, map(float, line.split()[1:]), strict=True):
+            best[key] = min(best.get(key, float("inf")), value)
+    return best
+
+
 def plan(text: str) -> tuple[int, int]:
     """(jobs, jobs SLURM gets) of a dry run's job table."""
     counts = {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", text, re.M)}
@@ -74,6 +135,7 @@ def all_speakers_config(folder: Path) -> Path:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--phases", action="store_true", help="also time the 240-clip run's parts")
     args = p.parse_args()
     if not (REPO / "data/grid/s1").is_dir():
         sys.exit("data/grid/s1 is missing: run `make grid SPEAKER=s1` first.")
@@ -104,10 +166,20 @@ def main() -> None:
             cmd += ["--dry-run", "--quiet", "rules", "--cores", "1", "--directory", tmp]
             seconds, text = timed([*cmd, *extra, *(["--force"] if extra else [])], args.repeat)
             rows.append((name, seconds, *plan(text)))
+        if args.phases:
+            cmd = ["-s", str(REPO / "Snakefile"), "--configfile", str(REPO / "config/grid.yaml")]
+            cmd += ["--dry-run", "--quiet", "rules", "--cores", "1", "--directory", tmp]
+            parts = phases(cmd, args.repeat)
     print(f"| dry run (best of {args.repeat}) | wall s | jobs | jobs on SLURM |")
     print("|---|---|---|---|")
     for name, s, jobs, remote in rows:
         print(f"| {name} | {s:.2f} | {jobs if jobs is not None else ''} | {remote or ''} |")
+    if args.phases:
+        print()
+        print(f"| the 240-clip dry run, timed inside (each part's best of {args.repeat}) | s |")
+        print("|---|---|")
+        for key, value in parts.items():
+            print(f"| {key} | {value:.3f} |")
 
 
 if __name__ == "__main__":
