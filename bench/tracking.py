@@ -18,7 +18,11 @@ speed
     decode + track of a 640x480, 60 fps H.264 clip of a moving texture (10 s, 200 points,
     polygon mask; it moves by 0.1-0.3 px a frame, interpolated, so no two frames repeat),
     facedyn against plain LK, best of 5; and decode + track of the vertical 1080x1920 HEVC
-    talking video (decode alone given for scale).
+    talking video (decode alone given for scale). With ``--against SRC`` (the ``src`` folder
+    of another facedyn, e.g. a ``git worktree`` of an older commit) the speed clip is also
+    tracked by this tree's and that tree's facedyn in fresh processes, alternating, best of
+    5, with a hash of each one's tracks: a change that should not change the tracks is seen
+    to keep them, in the same run as its timing.
 startup
     ``python -m facedyn --help`` (best of 5), and ``python -m facedyn track`` on a 1 s demo
     clip from process start to the first frame with points and to the first frame tracked
@@ -53,6 +57,7 @@ the quietest tenth of the frames (40 ms audio RMS). GRID uses its word alignment
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import subprocess
@@ -129,7 +134,55 @@ def _texture_clip(path: Path, seconds: float, fps: int = 60) -> None:
             out.mux(pkt)
 
 
-def bench_speed(tmp: Path) -> None:
+#: Run as ``python -c`` (with a PYTHONPATH naming the facedyn to time), arguments: the clip
+#: and the polygon as JSON. Prints the decode + track frames/s and a hash of the tracks.
+_TIME_ONE = r"""
+import hashlib, json, sys, time
+import cv2
+cv2.setNumThreads(1)
+import facedyn
+from facedyn.tracking.params import TrackingParams
+from facedyn.tracking.tracker import track
+poly = tuple(map(tuple, json.loads(sys.argv[2])))
+params = TrackingParams(mask="polygon", polygon=poly, stabilize="none", landmarks="off")
+t0 = time.perf_counter()
+tr = track(sys.argv[1], params)
+fps = tr.n_frames / (time.perf_counter() - t0)
+digest = hashlib.sha256(tr.points.tobytes() + tr.valid.tobytes()).hexdigest()[:16]
+print(json.dumps({"fps": fps, "tracks": digest, "package": facedyn.__file__}))
+"""
+
+
+def _against(clip: Path, poly, other: Path, repeats: int = 5) -> None:
+    """This tree's facedyn and the one in ``other`` timed alternately on ``clip``."""
+    trees = {"this tree": REPO / "src", f"--against {other}": other}
+    runs: dict[str, list[dict]] = {name: [] for name in trees}
+    for _ in range(repeats):
+        for name, src in trees.items():
+            res = subprocess.run(
+                [sys.executable, "-c", _TIME_ONE, str(clip), json.dumps(poly)],
+                env=_child_env(PYTHONPATH=str(src)),
+                capture_output=True,
+                text=True,
+            )
+            if res.returncode != 0:
+                sys.exit(f"--against: {name} failed:\n{res.stderr[-3000:]}")
+            runs[name].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    say(f"| facedyn | decode + track, best of {repeats} (alternating) | every run | tracks |")
+    say("|---|---|---|---|")
+    for name, got in runs.items():
+        fps = [g["fps"] for g in got]
+        digests = sorted({g["tracks"] for g in got})
+        say(
+            f"| {name} | {max(fps):.1f} fps | {' '.join(f'{f:.0f}' for f in fps)} | "
+            f"{', '.join(digests)} |"
+        )
+    same = len({g["tracks"] for got in runs.values() for g in got}) == 1
+    say(f"(the tracks are {'the same' if same else 'NOT the same'} bit for bit)")
+    say()
+
+
+def bench_speed(tmp: Path, against: Path | None = None) -> None:
     clip = tmp / "speed640.mp4"
     _texture_clip(clip, 10.0)
     poly = ((200.0, 150.0), (440.0, 150.0), (440.0, 330.0), (200.0, 330.0))
@@ -172,6 +225,8 @@ def bench_speed(tmp: Path) -> None:
             f"**{fps:.0f} fps** | {lk['frames'] / (time.perf_counter() - t0):.0f} fps |"
         )
     say()
+    if against is not None:
+        _against(clip, poly, against)
 
 
 # ------------------------------------------------------------------------------ start-up
@@ -581,13 +636,16 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=None, help="GRID clips (default all)")
     ap.add_argument("--demo-dir", type=Path, default=None)
     ap.add_argument("--null-px", type=int, default=3, help="null: widest crop change (px)")
+    ap.add_argument(
+        "--against", type=Path, default=None, help="speed: also time the facedyn in this src/"
+    )
     ap.add_argument("--out", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         if "speed" in args.only:
-            bench_speed(tmp)
+            bench_speed(tmp, args.against)
         if "startup" in args.only:
             bench_startup(tmp)
         if "demo" in args.only:
