@@ -495,6 +495,16 @@ def lip_correlation(tr: Tracks, frames_path, series: bool = False) -> dict:
     } | ({"series": (ours, inner, outer), "frames": np.asarray(frames)} if series else {})
 
 
+def _real_run(path: Path):
+    """One video tracked with the defaults: (tracks, decode + track frames/s, its silent
+    frames, jitter (nose, chin), lip_correlation)."""
+    t0 = time.perf_counter()
+    tr = track(path)
+    fps = tr.n_frames / (time.perf_counter() - t0)
+    silent = _silent_frames(media.read_audio(path), tr.fps, tr.n_frames)
+    return tr, fps, silent, jitter(tr, silent), lip_correlation(tr, path)
+
+
 def bench_real() -> None:
     folder = SHARED / "data" / "talking"
     if not folder.is_dir():
@@ -509,12 +519,7 @@ def bench_real() -> None:
     say("|---|---|---|---|---|---|---|---|---|---|")
     for name in TALKING:
         path = folder / name
-        t0 = time.perf_counter()
-        tr = track(path)
-        fps = tr.n_frames / (time.perf_counter() - t0)
-        silent = _silent_frames(media.read_audio(path), tr.fps, tr.n_frames)
-        jn, jc = jitter(tr, silent)
-        lip = lip_correlation(tr, path)
+        tr, fps, silent, (jn, jc), lip = _real_run(path)
         lk = plain_lk(path)
         cuts = [int(a) for a, _ in tr.segments[1:]]
         lips = (
@@ -534,9 +539,7 @@ def bench_real() -> None:
 
 def _real_figures(path: Path) -> dict[str, float]:
     """The ``real`` part's figures of one video (defaults)."""
-    tr = track(path)
-    jn, jc = jitter(tr, _silent_frames(media.read_audio(path), tr.fps, tr.n_frames))
-    lip = lip_correlation(tr, path)
+    tr, _fps, _silent, (jn, jc), lip = _real_run(path)
     return {
         "usable points": tr.stats["n_usable"],
         "cuts": len(tr.segments) - 1,
