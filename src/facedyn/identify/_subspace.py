@@ -16,7 +16,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as sps
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
@@ -299,11 +298,13 @@ def _modal_filters_padded(lam: Array, U: Array) -> Array:
     length, ``U`` (K, T, m): (K, T, n, m) complex, the input responses of the modes of ``A``,
     one first-order filter each (a sequence's padding after its end leaves its own samples
     as they are)."""
+    from scipy.signal import lfilter  # here: loading a model needs no scipy.signal
+
     K, T, m = U.shape
     F = np.empty((T, lam.shape[0], K * m), complex)
     Ut = U.transpose(1, 0, 2).reshape(T, K * m)
     for i, lm in enumerate(lam):
-        F[:, i] = sps.lfilter([0.0, 1.0], [1.0, -lm], Ut, axis=0)
+        F[:, i] = lfilter([0.0, 1.0], [1.0, -lm], Ut, axis=0)
     return F.reshape(T, lam.shape[0], K, m).transpose(2, 0, 1, 3)
 
 

@@ -58,8 +58,6 @@ from typing import Any
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import firwin, resample_poly
-from scipy.signal.windows import hann
 
 from facedyn._atomic import atomic_path
 from facedyn._params import check_params, param
@@ -233,6 +231,8 @@ def _resample(x: NDArray[np.float64], rate: float) -> NDArray[np.float64]:
     up, down = _resample_ratio(rate)
     if up == down:
         return x
+    from scipy.signal import resample_poly
+
     return resample_poly(x, up, down)
 
 
@@ -315,13 +315,22 @@ def _periodograms(
     return _window_power(_frames(x16, centres, n_win), n_coeffs, log_power)
 
 
+def _hann(n_win: int) -> NDArray[np.float64]:
+    """The periodic Hann window of ``n_win`` samples (:func:`scipy.signal.windows.hann` with
+    ``sym=False``). scipy.signal is imported here, where a feature is computed, not with the
+    module: the jobs that only read a model pay ~0.5 s less start-up."""
+    from scipy.signal.windows import hann
+
+    return hann(n_win, sym=False)
+
+
 def _window_power(
     frames: NDArray[np.float64], n_coeffs: int, log_power: bool
 ) -> NDArray[np.float64]:
     """Band periodograms of analysis-rate windows, shape (T, n_win) -> (T, n_coeffs)."""
     n_win = frames.shape[1]
     n_fft = 1 << (math.ceil(math.log2(max(n_win, 4 * n_coeffs))))
-    w = hann(n_win, sym=False)
+    w = _hann(n_win)
     spec = np.fft.rfft(frames * w, n=n_fft, axis=1)
     power = (spec.real**2 + spec.imag**2) / np.sum(w**2)
     bands = power @ _band_matrix(n_fft, n_coeffs)
@@ -331,7 +340,7 @@ def _window_power(
 
 def _frame_rms(x16: NDArray[np.float64], centres_s: NDArray[np.float64], window_ms: float):
     n_win = _window_len(window_ms)
-    w2 = hann(n_win, sym=False) ** 2
+    w2 = _hann(n_win) ** 2
     frames = _frames(x16, centres_s, n_win)
     return np.sqrt((frames**2) @ w2 / w2.sum())
 
@@ -457,7 +466,7 @@ def _mel_features(frames: NDArray[np.float64], params: AudioParams) -> NDArray[n
 
     n_win = frames.shape[1]
     n_fft = 1 << math.ceil(math.log2(max(n_win, 512)))
-    w = hann(n_win, sym=False)
+    w = _hann(n_win)
     spec = np.fft.rfft(frames * w, n=n_fft, axis=1)
     power = (spec.real**2 + spec.imag**2) / np.sum(w**2)
     logmel = np.log(np.maximum(power @ _mel_matrix(n_fft, int(params.n_mels)), 0.0) + EPS)
@@ -1145,7 +1154,11 @@ class StreamingPeriodogram:
         )
         # resample_poly's default filter (Kaiser, beta 5), designed once instead of every frame
         m = max(self._up, self._down)
-        self._fir = None if m == 1 else firwin(20 * m + 1, 1.0 / m, window=("kaiser", 5.0))
+        self._fir = None
+        if m > 1:
+            from scipy.signal import firwin
+
+            self._fir = firwin(20 * m + 1, 1.0 / m, window=("kaiser", 5.0))
         self._buf = np.zeros(0, dtype=np.float64)
         self._buf0 = 0  # absolute input index of self._buf[0] (a multiple of down)
         self._received = 0
@@ -1210,6 +1223,8 @@ class StreamingPeriodogram:
         if up == down:
             x16, off16 = seg, lo_in
         else:
+            from scipy.signal import resample_poly
+
             x16 = resample_poly(seg, up, down, window=self._fir) if seg.size else seg
             off16 = lo_in * up // down
         # analysis-rate samples beyond the stream's end are zeros, as in the batch path
