@@ -7,8 +7,10 @@ the environment points a documented make variable at one (``PYTEST_ARGS=`` for `
 ``GRID_URL=`` for ``make grid``, which then downloads from a server on 127.0.0.1 serving
 archives made here from ../shared's GRID files); the command line itself is the README's.
 ``make demo`` runs as it is, on config/config.yaml: the README's demo table is what it gives
-(bench/eval_tables.py --readme). The files a user would bring (``take1.mp4`` ...) are made from
-the demo clip (its first 4 s).
+(bench/eval_tables.py --readme). The clone shares this checkout's install when it is current
+(CI's own ``make test`` has just made it from a fresh clone; test_make_demo_installs_first
+checks that ``make demo`` would install first). The files a user would bring (``take1.mp4``
+...) are made from the demo clip (its first 4 s).
 """
 
 from __future__ import annotations
@@ -141,16 +143,89 @@ def _grid_server(grid: Path, root: Path) -> http.server.ThreadingHTTPServer:
 COMMANDS = readme_commands((REPO / "README.md").read_text())
 
 
+#: What the Makefile's install stamp (``.venv/.installed``) is made from.
+INSTALL_INPUTS = (
+    "requirements.lock",
+    "requirements-landmarks.lock",
+    "requirements-landmarks-litert.lock",
+    "pyproject.toml",
+)
+
+
+def _plain_env() -> dict[str, str]:
+    """This process's environment less a virtualenv and a calling make's settings.
+
+    ``make test PYTEST_ARGS=...`` passes its command-line variables down in MAKEFLAGS, so the
+    clone's ``make test`` would run the given tests (the whole suite again) instead of its own.
+    """
+    drop = {"VIRTUAL_ENV", "PYTHONPATH", "MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEOVERRIDES"}
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    venv_bin = str(REPO / ".venv" / "bin")
+    env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if p != venv_bin)
+    return env
+
+
+def _install_is_current(repo: Path) -> bool:
+    """Whether ``make install`` in ``repo`` has nothing to do (``make -q``: exit status 0)."""
+    if not (repo / ".venv" / ".installed").is_file():
+        return False
+    proc = subprocess.run(
+        ["make", "-q", "install"], cwd=repo, env=_plain_env(), capture_output=True
+    )
+    return proc.returncode == 0
+
+
+def _share_install(work: Path) -> bool:
+    """Let the clone use this checkout's install, if it is current; return whether it does.
+
+    ``.venv`` becomes a link to this checkout's, and the files the install stamp is made from
+    get this checkout's times, so that make finds the stamp current and installs nothing. The
+    clone's files are this checkout's (:func:`_fresh_clone`), so the editable install's code
+    is the clone's code. CI's own ``make test`` installs from a fresh clone with the same
+    recipe that ``make demo`` runs first, and test_make_demo_installs_first checks that it
+    does; here the install would only repeat it (48 s). Where the install is not current, the
+    clone installs its own (make would otherwise reinstall into this checkout's venv)."""
+    if not _install_is_current(REPO):
+        return False
+    (work / ".venv").symlink_to(REPO / ".venv", target_is_directory=True)
+    for name in INSTALL_INPUTS:
+        st = (REPO / name).stat()
+        os.utime(work / name, ns=(st.st_atime_ns, st.st_mtime_ns))
+    return _install_is_current(work)
+
+
+def test_make_demo_installs_first(tmp_path):
+    """On a fresh clone (no ``.venv``), ``make demo`` creates the venv and installs the locks
+    and the package before it runs the workflow (``make -n`` prints what it would run)."""
+    work = _fresh_clone(tmp_path / "facedyn")
+    proc = subprocess.run(
+        ["make", "-n", "demo"], cwd=work, env=_plain_env(), capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    steps = [
+        "-m venv .venv",
+        "pip install --quiet --no-deps -r requirements.lock",
+        "pip install --quiet --no-deps --no-build-isolation --no-index -e .",
+        "touch .venv/.installed",
+        ".venv/bin/snakemake --cores 2 --profile profiles/default --configfile config/config.yaml",
+    ]
+    at = [next((i for i, line in enumerate(lines) if step in line), None) for step in steps]
+    missing = [step for step, i in zip(steps, at, strict=True) if i is None]
+    assert not missing, f"make -n demo on a fresh clone lacks {missing}:\n{proc.stdout}"
+    assert at == sorted(at), f"make -n demo runs its steps out of order:\n{proc.stdout}"
+
+
 @pytest.fixture(scope="module")
 def clone(tmp_path_factory):
     """One fresh clone for every command (they build on each other, in the README's order):
     its folder, the plain environment (no virtualenv on PATH), what was run and not run, and
-    the local GRID server once ``make grid`` has started it."""
+    the local GRID server once ``make grid`` has started it. The clone shares this checkout's
+    install where it is current (:func:`_share_install`)."""
     tmp = tmp_path_factory.mktemp("readme")
     work = _fresh_clone(tmp / "facedyn")
-    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
-    venv_bin = str(REPO / ".venv" / "bin")
-    env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if p != venv_bin)
+    _share_install(work)
+    env = _plain_env()
     env["OMP_NUM_THREADS"] = "1"
     state = SimpleNamespace(
         path=work, tmp=tmp, env=env, ran=[], not_run=[], failed=None, server=None
