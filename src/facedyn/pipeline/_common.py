@@ -121,9 +121,9 @@ def as_fit_params(params: Mapping[str, Any] | None = None):
 
 
 def as_synthesis_params(params: Mapping[str, Any] | None = None):
-    """:class:`~facedyn.synthesis.synthesizer.SynthesisParams` from the config's
-    ``synthesis:`` section."""
-    from facedyn.synthesis.synthesizer import SynthesisParams
+    """:class:`~facedyn.synthesis.params.SynthesisParams` from the config's ``synthesis:``
+    section."""
+    from facedyn.synthesis.params import SynthesisParams
 
     return from_mapping(SynthesisParams, params, "synthesis")
 

@@ -15,6 +15,7 @@ from facedyn.identify.orders import SweepParams
 from facedyn.pipeline._common import PathLike, as_audio_params, as_fit_params, log, write_json
 from facedyn.pipeline.fit import training_clips
 from facedyn.speech.features import AudioParams
+from facedyn.synthesis.params import SynthesisParams
 
 
 # ----------------------------------------------------------------------------------- sweep
@@ -89,7 +90,7 @@ def sweep_point(
     fit_params: Mapping[str, Any] | None = None,
     split: Mapping[str, Any],
     samples: int = SweepParams.samples,
-    seed: int | None = None,
+    seed: int = SynthesisParams.seed,
     validation_fraction: float = SweepParams.validation_fraction,
 ) -> dict[str, Any]:
     """Fit one grid point on the training data less a validation part; score both parts.
@@ -99,8 +100,7 @@ def sweep_point(
     training frames less the validation part (:func:`_validation_split`), scored there
     (``val_*``: what the sweep chooses on) and on the test clips (``test_*``: reported, never
     chosen on). A grid point the data cannot support (orders too large) is an honest
-    result, recorded as ``{"error": ...}`` rather than failing the sweep. ``seed`` seeds the
-    scores' samples (None: :class:`~facedyn.synthesis.synthesizer.SynthesisParams`' default).
+    result, recorded as ``{"error": ...}`` rather than failing the sweep.
     """
     # imported here, not with the module: the sweep_summary job reads JSON and draws a
     # figure, and needs neither the model (scikit-learn) nor the scores
@@ -108,10 +108,8 @@ def sweep_point(
     from facedyn.errors import FacedynError, IdentificationError
     from facedyn.evaluate.protocol import EvaluateParams, split_table
     from facedyn.pipeline._inputs import test_part, training_set
-    from facedyn.synthesis.synthesizer import SynthesisParams, fit_face_model
+    from facedyn.synthesis.synthesizer import fit_face_model
     from facedyn.tracking.params import load_tracks
-
-    seed = SynthesisParams.seed if seed is None else seed
 
     ap = dict(audio_params or {}, u_dim=u_dim, features=features)
     fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False, from_sweep=False)

@@ -65,6 +65,7 @@ from facedyn.speech.features import (
     frame_features,
     project,
 )
+from facedyn.synthesis.params import SynthesisParams
 from facedyn.tracking.params import TrackingParams, Tracks
 
 __all__ = [
@@ -197,32 +198,6 @@ class FitParams:
 
     def __post_init__(self) -> None:
         check_params(self, "model")
-
-
-@dataclass(frozen=True)
-class SynthesisParams:
-    """Parameters of synthesis from speech (the config's ``synthesis:`` section).
-
-    Parameters
-    ----------
-    samples : int, default 1
-        Independent motions drawn for the same speech (the sampled modes ``full`` and
-        ``gaussian``). The shipped configs ask for 5, over which the evaluation averages its
-        metrics; one is what a single synthesized video needs.
-    seed : int, default 0
-        Seed of the innovations; sample ``i`` uses the ``i``-th child seed.
-    calibrated : bool, default True
-        Start each sample of the sampled modes from a drawn clip offset and a stationary
-        stochastic state (see :class:`Synthesizer`); False starts them at the typical
-        clip's offset and ``x_s = 0`` (the behaviour before; for ablations).
-    """
-
-    samples: int = param(1, ge=1, le=100)
-    seed: int = param(0, ge=0)
-    calibrated: bool = True
-
-    def __post_init__(self) -> None:
-        check_params(self, "synthesis")
 
 
 @dataclass(frozen=True)
