@@ -89,7 +89,7 @@ def _same(a: object, b: object, where: str = "") -> None:
         assert math.isnan(b), where
     elif dataclasses.is_dataclass(a):
         _same(vars(a), vars(b), where)
-    elif isinstance(a, BaseEstimator):
+    elif hasattr(a, "get_params"):  # an estimator: scikit-learn's or facedyn._estimator's
         _same(a.get_params(deep=False), b.get_params(deep=False), f"{where}.params")
         _same(_learned(a), _learned(b), f"{where}.attrs")
     else:

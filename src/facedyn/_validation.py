@@ -1,8 +1,9 @@
 """One home for the checks every estimator and stage repeats.
 
-- :func:`check_fitted`: scikit-learn's :func:`~sklearn.utils.validation.check_is_fitted`,
-  raising facedyn's :class:`~facedyn.errors.NotFittedError` with a message that says what to
-  call;
+- :func:`check_fitted`: scikit-learn's :func:`~sklearn.utils.validation.check_is_fitted` for a
+  scikit-learn estimator, the same attribute test for facedyn's (:mod:`facedyn._estimator`,
+  without importing scikit-learn), raising facedyn's :class:`~facedyn.errors.NotFittedError`
+  with a message that says what to call;
 - :func:`fix_signs`: the deterministic sign of PCA/ICA components (largest-magnitude entry of
   each one positive), so refits and reruns give identical models;
 - :func:`as_array`: a float array of the expected shape, without NaN/Inf;

@@ -30,11 +30,8 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
-from sklearn.base import BaseEstimator
-from sklearn.decomposition import FastICA
-from sklearn.exceptions import ConvergenceWarning
 
+from facedyn._estimator import Estimator
 from facedyn._validation import as_array, check_fitted, fix_signs, int_in_range, positive
 from facedyn.errors import (
     FacedynConvergenceWarning,
@@ -183,6 +180,8 @@ def ljung_box(x: ArrayLike, lags: int = 20, lengths: ArrayLike | None = None) ->
         raise InsufficientDataError(
             f"ljung_box: no sequence is longer than {lags} samples; pass fewer lags."
         )
+    from scipy import stats
+
     r = num / denom  # (h, p)
     q = T * (T + 2.0) * np.sum(r**2 / n_k[:, None], axis=0)
     pval = stats.chi2.sf(q, df=lags)
@@ -386,7 +385,7 @@ def _n_bins(s: NDArray[np.float64], bins: Any, min_bins: int, max_bins: int) -> 
     return int(min(max(n, min_bins), max_bins))
 
 
-class DynamicICA(BaseEstimator):
+class DynamicICA(Estimator):
     """Independent components of the innovations, ``e(t) = D v(t)`` (paper eq. 10).
 
     Parameters
@@ -644,6 +643,11 @@ class DynamicICA(BaseEstimator):
                 f"the innovations have rank < {k} (singular values {sv.tolist()}): channels "
                 f"are linearly dependent; pass n_components <= the rank."
             )
+
+        # imported where they run: loading a model needs neither (facedyn._estimator)
+        from scipy import stats
+        from sklearn.decomposition import FastICA
+        from sklearn.exceptions import ConvergenceWarning
 
         ica = FastICA(
             n_components=k,

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
-from sklearn.base import BaseEstimator
 
+from facedyn._estimator import Estimator
 from facedyn._validation import as_array, check_fitted, int_in_range
 from facedyn.errors import (
     FacedynWarning,
@@ -109,7 +109,7 @@ def _check_pairs(us: list[Array], ys: list[Array]) -> None:
             )
 
 
-class DecoupledSubspaceID(BaseEstimator):
+class DecoupledSubspaceID(Estimator):
     """Identify the decoupled deterministic + stochastic state-space model of eq. (3).
 
     Parameters

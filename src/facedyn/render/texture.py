@@ -26,8 +26,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
-from sklearn.base import BaseEstimator
 
+from facedyn._estimator import Estimator
 from facedyn._progress import Progress
 from facedyn._validation import as_array, check_fitted, int_in_range, positive
 from facedyn.errors import RenderError
@@ -82,7 +82,7 @@ def _decode(buf: np.ndarray, index: int) -> np.ndarray:
 
 
 @register_component
-class TextureRenderer(BaseEstimator):
+class TextureRenderer(Estimator):
     """Render shapes by warping the texture of the nearest training frame (paper, section 5).
 
     Parameters
