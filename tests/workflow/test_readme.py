@@ -22,6 +22,7 @@ import re
 import shutil
 import subprocess
 import threading
+import warnings
 import zipfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -224,7 +225,12 @@ def clone(tmp_path_factory):
     install where it is current (:func:`_share_install`)."""
     tmp = tmp_path_factory.mktemp("readme")
     work = _fresh_clone(tmp / "facedyn")
-    _share_install(work)
+    if not _share_install(work):
+        warnings.warn(
+            f"{REPO}'s install is not current (make -q install fails): the README test's "
+            "clone installs its own venv (about a minute); run make install to share it",
+            stacklevel=1,
+        )
     env = _plain_env()
     env["OMP_NUM_THREADS"] = "1"
     state = SimpleNamespace(
