@@ -1,6 +1,7 @@
 """facedyn._estimator.Estimator gives facedyn's estimators scikit-learn's parameter contract:
 get_params / set_params as sklearn.base.BaseEstimator's on the same classes, clone, a repr of
-the changed parameters; and loading a model imports no scikit-learn."""
+the changed parameters; and loading a model, or the evaluation's protocol, imports no
+scikit-learn and no scipy.stats."""
 
 from __future__ import annotations
 
@@ -72,12 +73,21 @@ def test_fitted_check_and_fit_still_hold():
     assert clone(ica).get_params() == ica.get_params() and not hasattr(clone(ica), "mixing_")
 
 
-def test_loading_a_model_imports_no_scikit_learn():
-    code = (
-        "import sys, facedyn.synthesis.synthesizer, facedyn.pipeline.render, "
-        "facedyn.figures.identify\n"
-        "print(sorted(m for m in ('sklearn', 'scipy.stats', 'pandas', 'scipy.signal') "
-        "if m in sys.modules))"
-    )
+@pytest.mark.parametrize(
+    ("modules", "absent"),
+    [
+        # what a job that loads a model imports (render, synthesis, the figures of the fit)
+        (
+            "facedyn.synthesis.synthesizer, facedyn.pipeline.render, facedyn.figures.identify",
+            ("sklearn", "scipy.stats", "pandas", "scipy.signal"),
+        ),
+        # the evaluation's protocol, which the baselines job and the figure jobs import: its
+        # tables are pandas, its scores import scipy where they compute
+        ("facedyn.evaluate.protocol", ("sklearn", "scipy.stats", "scipy.signal")),
+    ],
+    ids=["model", "protocol"],
+)
+def test_start_up_imports_what_it_uses(modules, absent):
+    code = f"import sys, {modules}\nprint(sorted(m for m in {absent!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout

@@ -36,7 +36,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import fft as sp_fft
-from scipy import signal, stats
 
 from facedyn._validation import check_finite, int_in_range
 from facedyn.errors import InvalidSignalError
@@ -427,6 +426,8 @@ def spectrum(
     # every segment's periodogram, as scipy.signal.welch makes them (Hann window, mean
     # removed per segment, one-sided density), summed over segments, channels and samples:
     # the mean of welch over each channel's runs weighted by their segment counts
+    from scipy import signal  # here, not with the module: the figure jobs score nothing
+
     win = signal.get_window("hann", nperseg)
     scale = 1.0 / (float(fps) * float(np.sum(win * win)))
     total = np.zeros(freqs.size)
@@ -506,6 +507,8 @@ def wasserstein_1d(u: ArrayLike, v: ArrayLike) -> float:
     if a.size == 0 or b.size == 0:
         raise InvalidSignalError("the Wasserstein distance needs values on both sides.")
     if b.size % a.size:
+        from scipy import stats
+
         return float(stats.wasserstein_distance(a, b))
     k = b.size // a.size
     return float(np.mean(np.abs(np.sort(b).reshape(a.size, k) - np.sort(a)[:, None])))
