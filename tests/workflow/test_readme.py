@@ -192,7 +192,11 @@ def _share_install(work: Path) -> bool:
     for name in INSTALL_INPUTS:
         st = (REPO / name).stat()
         os.utime(work / name, ns=(st.st_atime_ns, st.st_mtime_ns))
-    return _install_is_current(work)
+    if _install_is_current(work):
+        return True
+    # make would reinstall through the link, into this checkout's venv: the clone's own instead
+    (work / ".venv").unlink()
+    return False
 
 
 def test_make_demo_installs_first(tmp_path):
