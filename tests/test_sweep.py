@@ -245,3 +245,12 @@ def test_sweep_summary_reports_points_that_could_not_be_fitted(tmp_path):
     assert doc["chosen"] is None and doc["settings"] is None
     assert doc["failed_points"] == 2 and doc["errors"] == {err: 2}
     assert (tmp_path / "h.png").stat().st_size > 0
+
+
+def test_a_batch_needs_one_output_per_point(tmp_path):
+    from facedyn.pipeline.sweep import sweep_points
+
+    points = [{"n_det": 1, "n_stoch": 1, "u_dim": 2}, {"n_det": 2, "n_stoch": 1, "u_dim": 2}]
+    with pytest.raises(ValueError, match="2 grid points and 1 output files"):
+        sweep_points([], [], [], [], points, [tmp_path / "a.json"], split={"kind": "half"})
+    assert not list(tmp_path.iterdir())

@@ -93,7 +93,9 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
     track = [k for k in counts if k.startswith("track_")]
     assert sorted(track) == ["track_spk_a_0", "track_spk_b_0"], counts
     assert counts["fit"] == counts["metrics_summary"] == 2
-    assert counts["sweep_point"] == 2 and counts["sweep_summary"] == 1  # spk_a only
+    # spk_a only: its two grid points (one speech feature set and u_dim) in one job
+    assert counts["sweep_spk_a_0"] == 1 and counts["sweep_summary"] == 1
+    assert not [k for k in counts if k.startswith("sweep_spk_b")], counts
     assert counts["datasets_summary"] == 1
 
 

@@ -36,7 +36,14 @@ def test_every_output_of_a_dataset_is_in_its_folder(rules):
 
 
 def test_the_listing_patterns_are_the_rules_outputs(rules):
-    assert layout.SWEEP_POINT in rules["sweep_point"]["output"]
+    # the sweep's job holds both grid points of the tiny config (n_det 1 and 2)
+    points = [
+        layout.SWEEP_POINT.format(dataset="tiny", features="periodogram", nd=nd, ns=1, u=2)
+        for nd in (1, 2)
+    ]
+    assert rules["sweep_tiny_0"]["output"] == points
+    assert not [name for name in rules if name.startswith("sweep_tiny_") and name[-1] != "0"]
+    assert f'SWEEP_POINT = "{layout.SWEEP_POINT}"' in (RULES / "common.smk").read_text()
     stats = layout.CLIP_STATS.format(dataset="tiny", clip="demo")
     assert stats in rules["track_tiny_0"]["output"]
     metrics = layout.CLIP_METRICS.format(dataset="tiny", clip="demo")

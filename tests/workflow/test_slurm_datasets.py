@@ -5,9 +5,10 @@ two demo clips, both with a clip called ``demo``; spk_a with a 2-point sweep, sp
 own orders) builds both datasets' tracks, models, baselines, evaluations and metrics, spk_a's
 sweep and the summary across datasets with ``--cores 2``. The same config then runs in
 another folder through ``snakemake-executor-plugin-slurm`` on a one-node SLURM that the test
-brings up (tests/workflow/slurm_harness.py): every job but the small localrules (demo clip,
-tracking, fits, sweep points) is one sbatch job, the datasets' jobs side by side. Skips with the
-harness's reason where SLURM cannot come up (not root, no apt-get).
+brings up (tests/workflow/slurm_harness.py): every job but the small localrules (the
+training lists, tables, figures and summaries of common.smk's ``localrules:``) is one sbatch
+job (the demo clips, tracking, fits, sweeps, evaluations), the datasets' jobs side by side.
+Skips with the harness's reason where SLURM cannot come up (not root, no apt-get).
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     slurm_logs = list(root.rglob("*.log"))
     assert len(slurm_logs) == n_jobs
     rules = {part for p in slurm_logs for part in p.relative_to(root).parts if part[:5] == "rule_"}
-    assert {"rule_fit", "rule_sweep_point"} <= rules  # the small rules run on the head node
+    assert {"rule_fit", "rule_sweep_spk_a_0"} <= rules  # sbatch jobs, not localrules
     assert any(r.startswith("rule_track_") for r in rules), rules
     assert not cluster.remaining_pids()
 

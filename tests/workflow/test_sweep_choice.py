@@ -22,7 +22,7 @@ def _plan(tmp_path, target, **model):
 def test_from_sweep_makes_the_fit_wait_for_the_sweep(tmp_path):
     out, jobs = _plan(tmp_path, "results/tiny/model.json", from_sweep=True)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert jobs["fit"] == "1" and jobs["sweep_summary"] == "1" and jobs["sweep_point"] == "2"
+    assert jobs["fit"] == "1" and jobs["sweep_summary"] == "1" and jobs["sweep_tiny_0"] == "1"
     # and the sweep no longer reads that model (no cycle): its summary plans no fit
     out, jobs = _plan(tmp_path, "results/tiny/sweep/chosen.json", from_sweep=True)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -33,7 +33,7 @@ def test_without_from_sweep_the_fit_does_not_depend_on_the_sweep(tmp_path):
     out, jobs = _plan(tmp_path, "results/tiny/model.json")
     assert out.returncode == 0, out.stderr[-3000:]
     assert jobs["fit"] == "1"
-    assert "sweep_summary" not in jobs and "sweep_point" not in jobs
+    assert "sweep_summary" not in jobs and "sweep_tiny_0" not in jobs
     # the summary still reports the main model's automatic orders
     out, jobs = _plan(tmp_path, "results/tiny/sweep/chosen.json", from_sweep=False)
     assert out.returncode == 0, out.stderr[-3000:]

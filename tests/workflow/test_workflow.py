@@ -116,8 +116,10 @@ def test_metrics_are_finite_and_model_beats_mean_shape(workflow_run):
     assert "innovations_non_gaussian" in set(claims["id"])
 
 
-def test_sweep_points_are_separate_jobs_with_their_orders(workflow_run):
+def test_sweep_points_have_their_orders_in_one_job(workflow_run):
     work, _ = workflow_run
+    # one speech feature set and u_dim: one job (its log), a metrics file per point
+    assert [p.name for p in (work / "logs/tiny/sweep").glob("batch*.log")] == ["batch0.log"]
     summary = pd.read_csv(work / "results/tiny/sweep/summary.tsv", sep="\t")
     assert sorted(summary["n_det"]) == [1, 2]
     assert set(summary["u_dim"]) == {2} and set(summary["features"]) == {"periodogram"}
@@ -133,6 +135,40 @@ def test_sweep_points_are_separate_jobs_with_their_orders(workflow_run):
     # the main model is fitted with the config's settings (model.from_sweep is false)
     model = json.loads((work / "results/tiny/model.json").read_text())
     assert model["from_sweep"] is False and model["sweep_choice"] is None
+
+
+def test_a_sweep_point_alone_gives_what_its_batch_gave(workflow_run, tmp_path, monkeypatch):
+    """The sweep job fits its points one after the other from clips read once: the second
+    point fitted alone (facedyn.pipeline.sweep.sweep_point) gives the batch's numbers."""
+    from facedyn.identify.orders import SweepParams
+    from facedyn.pipeline.sweep import sweep_point
+    from facedyn.pipeline.train_list import with_train_list
+
+    work, config = workflow_run
+    cfg = yaml.safe_load(config.read_text())
+    monkeypatch.chdir(work)  # the training list's paths are relative to the working folder
+    out = tmp_path / "alone.json"
+    with_train_list(
+        "results/tiny/train.tsv",
+        sweep_point,
+        {"train_tracks": "tracks", "train_sounds": "sounds"},
+        test_tracks=["results/tiny/clips/demo/tracks.npz"],
+        test_sounds=["data/demo/demo.wav"],
+        out=out,
+        n_det=2,
+        n_stoch=1,
+        u_dim=2,
+        audio_params=cfg["audio"],
+        fit_params={k: v for k, v in cfg["model"].items() if k != "from_sweep"},
+        split=cfg["split"],
+        samples=cfg["sweep"]["samples"],
+        seed=cfg["synthesis"]["seed"],
+        validation_fraction=cfg["sweep"].get(
+            "validation_fraction", SweepParams().validation_fraction
+        ),
+    )
+    batch = work / "results/tiny/sweep/periodogram/nd~2/ns~1/u~2/metrics.json"
+    assert json.loads(out.read_text()) == json.loads(batch.read_text())
 
 
 def test_rerun_has_nothing_to_do(workflow_run):

@@ -199,6 +199,11 @@ def load_dataset(cfg, where):
         truth=dict(zip(clips.index, clips["truth"])),
         split=split,
         sweep_grid=grid,
+        # one sweep job per speech feature set and input dimension, in the grid's order
+        sweep_batches=[
+            [pt for pt in grid if pt[0] == f and pt[3] == u]
+            for f, u in dict.fromkeys((pt[0], pt[3]) for pt in grid)
+        ],
     )
 
 
@@ -209,7 +214,15 @@ def batched(items, size):
 
 
 #: The stages whose rules are one per batch of clips, each named by batch_rule.
-BATCH_STAGES = ("track", "speech_figure", "synthesize", "render", "evaluate", "error_figures")
+BATCH_STAGES = (
+    "track",
+    "speech_figure",
+    "synthesize",
+    "render",
+    "evaluate",
+    "error_figures",
+    "sweep",
+)
 
 
 def batch_rule(stage, d, b):
@@ -482,17 +495,21 @@ def per_test(key):
     return lambda wildcards: clip_files(key, ds(wildcards), ds(wildcards).test)
 
 
+#: The metrics of one grid point of the sweep (sweep.smk: one job per batch of points).
+SWEEP_POINT = "results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json"
+
+
+def sweep_point_files(d, points):
+    """The metrics file of each grid point (features, nd, ns, u) of dataset ``d``."""
+    return [
+        SWEEP_POINT.format(dataset=d.name, features=f, nd=nd, ns=ns, u=u)
+        for f, nd, ns, u in points
+    ]
+
+
 def sweep_points(wildcards):
-    grid = ds(wildcards).sweep_grid
-    return expand(
-        rules.sweep_point.output.metrics,
-        zip,
-        dataset=[wildcards.dataset] * len(grid),
-        features=[p[0] for p in grid],
-        nd=[p[1] for p in grid],
-        ns=[p[2] for p in grid],
-        u=[p[3] for p in grid],
-    )
+    """Every grid point's metrics file of the job's dataset (the sweep summary's input)."""
+    return sweep_point_files(ds(wildcards), ds(wildcards).sweep_grid)
 
 
 def dataset_outputs(d):

@@ -1,36 +1,54 @@
-# The sweep: every (speech features, n_det, n_stoch, u_dim) is its own job, fitted on the
-# training data less a validation part and scored there (what it chooses on) and on the test
-# clips (reported only). sweep_summary chooses features, u_dim and n_det on the validation
-# deterministic RMSE, then n_stoch on the full model's validation energy score
-# (facedyn.identify.orders); with model.from_sweep the fit rule reads its chosen.json.
+# The sweep: every (speech features, n_det, n_stoch, u_dim) point is fitted on the training
+# data less a validation part and scored there (what it chooses on) and on the test clips
+# (reported only), one job per speech feature set and input dimension of a dataset (its
+# points share the training clips, read once; a point costs seconds on a short clip, about
+# as much as a job's start-up). Outputs stay per point (SWEEP_POINT in common.smk).
+# sweep_summary chooses features, u_dim and n_det on the validation deterministic RMSE,
+# then n_stoch on the full model's validation energy score (facedyn.identify.orders); with
+# model.from_sweep the fit rule reads its chosen.json.
+for d in BATCH_DATASETS:
+    for b, batch in enumerate(d.sweep_batches):
 
-
-rule sweep_point:
-    input:
-        unpack(test_inputs),
-        train=rules.train_list.output.list,
-    output:
-        metrics="results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json",
-    params:
-        audio=setting("audio"),
-        model=setting_without("model", "from_sweep"),
-        split=setting("split"),
-        samples=setting("sweep", "samples"),
-        seed=setting("synthesis", "seed"),
-        validation_fraction=setting("sweep", "validation_fraction"),
-        code=package_code("sweep_point.py"),
-    resources:
-        mem_mb=lambda wildcards, attempt: 1500 * attempt,
-        runtime=20,
-    threads: 1
-    log:
-        "logs/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/sweep_point.log",
-    benchmark:
-        "benchmarks/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/sweep_point.tsv"
-    conda:
-        "../envs/facedyn.yaml"
-    script:
-        "../scripts/sweep_point.py"
+        rule:
+            name:
+                batch_rule("sweep", d, b)
+            input:
+                test_tracks=clip_files("tracks", d, d.test),
+                test_sounds=separate_sounds(d, d.test),
+                train=dataset_file(rules.train_list.output.list, d.name),
+            output:
+                metrics=sweep_point_files(d, batch),
+            params:
+                # each point's orders (None: the automatic ones), input dimension, features
+                points=[
+                    {
+                        "features": f,
+                        "n_det": None if nd == "auto" else nd,
+                        "n_stoch": None if ns == "auto" else ns,
+                        "u_dim": u,
+                    }
+                    for f, nd, ns, u in batch
+                ],
+                test_sounds=[sound_of(d.name, c) for c in d.test],
+                audio=d.config["audio"],
+                model={k: v for k, v in d.config["model"].items() if k != "from_sweep"},
+                split=d.config["split"],
+                samples=d.config["sweep"]["samples"],
+                seed=d.config["synthesis"]["seed"],
+                validation_fraction=d.config["sweep"]["validation_fraction"],
+                code=package_code("sweep.py"),
+            resources:
+                mem_mb=lambda wildcards, attempt: 1500 * attempt,
+                runtime=20 * len(batch),
+            threads: 1
+            log:
+                f"logs/{d.name}/sweep/batch{b}.log",
+            benchmark:
+                f"benchmarks/{d.name}/sweep/batch{b}.tsv"
+            conda:
+                "../envs/facedyn.yaml"
+            script:
+                "../scripts/sweep.py"
 
 
 rule sweep_summary:

@@ -21,7 +21,8 @@ SUMMARY_DIR = "results/summary"
 CLIP_STATS = "results/{dataset}/clips/{clip}/tracks.json"
 #: One test clip's metrics and their metadata (the evaluate rules' ``json``).
 CLIP_METRICS = "results/{dataset}/test/{clip}/metrics.json"
-#: One grid point of the sweep (rule sweep_point); its files are not listed one by one.
+#: One grid point of the sweep (the sweep rules, a batch of points per job); its files are not
+#: listed one by one.
 SWEEP_POINT = "results/{dataset}/sweep/{features}/nd~{nd}/ns~{ns}/u~{u}/metrics.json"
 #: The Snakemake report, which ``make demo`` and ``make report`` write (the Makefile).
 REPORT = "results/report.html"

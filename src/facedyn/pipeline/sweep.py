@@ -1,10 +1,11 @@
-"""The sweep rules: one grid point's validation metrics, and the sweep's choice."""
+"""The sweep rules: the validation metrics of grid points (a batch of them per job), and the
+sweep's choice."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -102,6 +103,95 @@ def sweep_point(
     chosen on). A grid point the data cannot support (orders too large) is an honest
     result, recorded as ``{"error": ...}`` rather than failing the sweep.
     """
+    point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim, "features": features}
+    return sweep_points(
+        train_tracks,
+        train_sounds,
+        test_tracks,
+        test_sounds,
+        [point],
+        [out],
+        audio_params=audio_params,
+        fit_params=fit_params,
+        split=split,
+        samples=samples,
+        seed=seed,
+        validation_fraction=validation_fraction,
+    )[0]
+
+
+def sweep_points(
+    train_tracks: list[PathLike],
+    train_sounds: list[PathLike],
+    test_tracks: list[PathLike],
+    test_sounds: list[PathLike],
+    points: Sequence[Mapping[str, Any]],
+    outs: Sequence[PathLike],
+    *,
+    audio_params: Mapping[str, Any] | None = None,
+    fit_params: Mapping[str, Any] | None = None,
+    split: Mapping[str, Any],
+    samples: int = SweepParams.samples,
+    seed: int = SynthesisParams.seed,
+    validation_fraction: float = SweepParams.validation_fraction,
+) -> list[dict[str, Any]]:
+    """:func:`sweep_point` for several grid points in one process (one job of rule sweep).
+
+    ``points`` are mappings with ``n_det``, ``n_stoch`` (int or None: automatic), ``u_dim``
+    and optionally ``features``; ``outs`` the metrics JSON of each, in the same order. The
+    training clips and the test clips' tracks are read once for all of them; each point is
+    fitted and scored as :func:`sweep_point` does it alone, with the same seeds, so a point
+    gives the same numbers in a batch of any size.
+    """
+    from facedyn.tracking.params import load_tracks
+
+    if len(points) != len(outs):
+        raise ValueError(
+            f"sweep_points got {len(points)} grid points and {len(outs)} output files; give "
+            "one metrics file per point."
+        )
+    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
+    tests = [(load_tracks(t), s) for t, s in zip(test_tracks, test_sounds, strict=True)]
+    results = []
+    for point, out in zip(points, outs, strict=True):
+        results.append(
+            _one_point(
+                clips,
+                tests,
+                out,
+                n_det=point["n_det"],
+                n_stoch=point["n_stoch"],
+                u_dim=int(point["u_dim"]),
+                features=point.get("features", AudioParams.features),
+                audio_params=audio_params,
+                fit_params=fit_params,
+                split=split,
+                samples=samples,
+                seed=seed,
+                validation_fraction=validation_fraction,
+            )
+        )
+    return results
+
+
+def _one_point(
+    clips: list,
+    tests: list,
+    out: PathLike,
+    *,
+    n_det: int | None,
+    n_stoch: int | None,
+    u_dim: int,
+    features: str,
+    audio_params: Mapping[str, Any] | None,
+    fit_params: Mapping[str, Any] | None,
+    split: Mapping[str, Any],
+    samples: int,
+    seed: int,
+    validation_fraction: float,
+) -> dict[str, Any]:
+    """One grid point of :func:`sweep_points`, from the training clips (``training_clips``)
+    and the test clips as (tracks, sound file) pairs."""
     # imported here, not with the module: the sweep_summary job reads JSON and draws a
     # figure, and needs neither the model (scikit-learn) nor the scores
     from facedyn._progress import Progress
@@ -109,12 +199,10 @@ def sweep_point(
     from facedyn.evaluate.protocol import EvaluateParams, split_table
     from facedyn.pipeline._inputs import test_part, training_set
     from facedyn.synthesis.synthesizer import fit_face_model
-    from facedyn.tracking.params import load_tracks
 
     ap = dict(audio_params or {}, u_dim=u_dim, features=features)
     fp = dict(fit_params or {}, n_det=n_det, n_stoch=n_stoch, textures=False, from_sweep=False)
     point = {"n_det": n_det, "n_stoch": n_stoch, "u_dim": u_dim, "features": features}
-    clips = training_clips(train_tracks, train_sounds, [None] * len(train_tracks), split)
     fit_clips_, val = _validation_split(clips, split, validation_fraction)
     try:
         model = fit_face_model(fit_clips_, as_audio_params(ap), as_fit_params(fp))
@@ -125,15 +213,15 @@ def sweep_point(
     train = training_set(fit_clips_, model)
     ep = EvaluateParams(samples=samples, sippy=False, landmarks="off")
     tables: dict[str, list] = {"val_": [], "test_": []}
-    with Progress(len(val) + len(test_tracks), f"sweep point {point}", unit="part") as bar:
+    with Progress(len(val) + len(tests), f"sweep point {point}", unit="part") as bar:
         for clip, frames in val:
             part = _part_of(model, clip, frames)
             if part.mask.any():
                 ev = split_table(model, train, part, SCORED, ep, seed=seed)
                 tables["val_"].append(ev.set_index("method"))
             bar.update()
-        for t, s in zip(test_tracks, test_sounds, strict=True):
-            part, _, _ = test_part(model, load_tracks(t), s, split, landmarks="off")
+        for tracks, sound in tests:
+            part, _, _ = test_part(model, tracks, sound, split, landmarks="off")
             ev = split_table(model, train, part, SCORED, ep, seed=seed)
             tables["test_"].append(ev.set_index("method"))
             bar.update()
