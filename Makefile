@@ -68,16 +68,21 @@ $(BIN)/python:
 # mediapipe 0.10.14 face mesh where its wheel exists (CPython <= 3.12), else the litert engine
 # (the same models on ai-edge-litert, see litert-install above).
 PY_LT_313 := $(shell $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) -c "import sys; print(int(sys.version_info < (3, 13)))" 2>/dev/null)
+# pip byte-compiles every module it installs, one file after the other (about 39 s of
+# requirements.lock's 60 s here); the locks are installed without it and compileall then
+# compiles the same files with one process per core (a fresh make install on 2 cores:
+# 48-52 s against 59 s).
 $(STAMP): requirements.lock requirements-landmarks.lock requirements-landmarks-litert.lock \
 		pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet --no-deps -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-compile -r requirements.lock
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation --no-index -e .
 ifeq ($(PY_LT_313),1)
-	$(BIN)/python -m pip install --quiet --no-deps -r requirements-landmarks.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-compile -r requirements-landmarks.lock
 else
 	@echo "landmarks: no mediapipe 0.10.14 wheel for this Python; installing the litert engine"
 	$(litert-install)
 endif
+	$(BIN)/python -m compileall -q -j 0 "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
 	@$(pip-check)
 	touch $@
 

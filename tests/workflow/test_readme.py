@@ -210,8 +210,9 @@ def test_make_demo_installs_first(tmp_path):
     lines = proc.stdout.splitlines()
     steps = [
         "-m venv .venv",
-        "pip install --quiet --no-deps -r requirements.lock",
+        "pip install --quiet --no-deps --no-compile -r requirements.lock",
         "pip install --quiet --no-deps --no-build-isolation --no-index -e .",
+        "-m compileall -q -j 0 ",  # what pip would compile, on every core
         "touch .venv/.installed",
         ".venv/bin/snakemake --cores 2 --profile profiles/default --configfile config/config.yaml",
     ]
