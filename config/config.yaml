@@ -50,6 +50,11 @@ evaluate:
   sippy: true
   filmstrip_frames: 6
 
+# A demo grid point's fit takes seconds, about a job's start-up: 6 points per job (the
+# sweep's points of one u_dim), not one job each (the default, for fits of minutes).
+jobs:
+  sweep_points: 6
+
 sweep:
   n_det: [1, 2, 4]
   n_stoch: [1, 3]

@@ -9,13 +9,15 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import REPO, job_counts, run_snakemake
+from conftest import REPO, job_counts, run_snakemake, workflow_rules
 
 CLIPS = ["c0", "c1", "c2", "c3", "c4", "c5", "c6"]  # c0 the reference; c5, c6 test
 TEST = {"c5", "c6"}
 
 
-def _config(work: Path, jobs: dict | None = None, rows: list[str] | None = None) -> Path:
+def _config(
+    work: Path, jobs: dict | None = None, rows: list[str] | None = None, sweep: dict | None = None
+) -> Path:
     work.mkdir(parents=True, exist_ok=True)
     for c in CLIPS:
         (work / f"{c}.mp4").write_bytes(b"")
@@ -23,7 +25,7 @@ def _config(work: Path, jobs: dict | None = None, rows: list[str] | None = None)
     (work / "clips.tsv").write_text("clip\tvideo\trole\n" + "\n".join(table) + "\n")
     cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     cfg.update(dataset="spk", clips=str(work / "clips.tsv"), split={"kind": "clips"})
-    cfg["sweep"] = {"n_det": [], "n_stoch": [], "u_dim": []}
+    cfg["sweep"] = sweep or {"n_det": [], "n_stoch": [], "u_dim": []}
     if jobs is not None:
         cfg["jobs"] = jobs
     path = work / "batches.yaml"
@@ -43,6 +45,28 @@ def test_clips_are_tracked_and_tested_in_batches(tmp_path):
         ], plan
     assert plan["train_list"] == plan["fit"] == plan["baselines"] == 1
     assert plan["total"] == 4 + 5 * 2 + 8  # + the list, fit, baselines, 4 summaries, all
+
+
+@pytest.mark.parametrize(
+    ("size", "jobs"),
+    [(1, [[1], [2], [4], [1], [2], [4]]), (2, [[1, 2], [4], [1, 2], [4]]), (6, [[1, 2, 4]] * 2)],
+)
+def test_sweep_points_are_batched_within_a_feature_set_and_u_dim(tmp_path, size, jobs):
+    """jobs.sweep_points points per job, never mixing speech feature sets or u_dim: 3 n_det
+    x 2 u_dim points give 6 jobs of one point (the default), 4 jobs or 2 (6 a job)."""
+    grid = {"n_det": [1, 2, 4], "n_stoch": [1], "u_dim": [2, 4]}
+    config = _config(tmp_path, {"sweep_points": size}, sweep=grid)
+    rules = workflow_rules(tmp_path, config)
+    sweep = sorted(
+        (k for k in rules if re.fullmatch(r"sweep_spk_\d+", k)), key=lambda k: int(k[10:])
+    )
+    got = []
+    for name in sweep:
+        outs = rules[name]["output"]
+        u = {re.search(r"/u~(\d+)/", o).group(1) for o in outs}
+        assert len(u) == 1, (name, outs)  # one u_dim a job
+        got.append([int(re.search(r"/nd~(\d+)/", o).group(1)) for o in outs])
+    assert got == jobs, got
 
 
 def test_one_clip_plans_the_reference_and_its_own_batch(tmp_path):

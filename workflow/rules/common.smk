@@ -199,10 +199,14 @@ def load_dataset(cfg, where):
         truth=dict(zip(clips.index, clips["truth"])),
         split=split,
         sweep_grid=grid,
-        # one sweep job per speech feature set and input dimension, in the grid's order
+        # the sweep's jobs: batches of jobs.sweep_points grid points of one speech feature
+        # set and input dimension each, in the grid's order
         sweep_batches=[
-            [pt for pt in grid if pt[0] == f and pt[3] == u]
+            batch
             for f, u in dict.fromkeys((pt[0], pt[3]) for pt in grid)
+            for batch in batched(
+                [pt for pt in grid if pt[0] == f and pt[3] == u], jobs["sweep_points"]
+            )
         ],
     )
 

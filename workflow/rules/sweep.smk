@@ -1,8 +1,9 @@
 # The sweep: every (speech features, n_det, n_stoch, u_dim) point is fitted on the training
 # data less a validation part and scored there (what it chooses on) and on the test clips
-# (reported only), one job per speech feature set and input dimension of a dataset (its
-# points share the training clips, read once; a point costs seconds on a short clip, about
-# as much as a job's start-up). Outputs stay per point (SWEEP_POINT in common.smk).
+# (reported only). A job does a batch of the points of one speech feature set and input
+# dimension (config jobs.sweep_points, default 1: each point its own job; the demo config
+# batches its points, whose fits take about a job's start-up), reading the training clips
+# once. Outputs stay per point (SWEEP_POINT in common.smk).
 # sweep_summary chooses features, u_dim and n_det on the validation deterministic RMSE,
 # then n_stoch on the full model's validation energy score (facedyn.identify.orders); with
 # model.from_sweep the fit rule reads its chosen.json.

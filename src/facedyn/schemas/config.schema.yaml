@@ -114,6 +114,15 @@ properties:
           Test clips per job of the per-test-clip rules (synthesize, render, evaluate,
           error_figures, speech_figure).
         default: 10
+      sweep_points:
+        type: integer
+        minimum: 1
+        description: >-
+          Grid points fitted per job of the sweep, among the points of one speech feature set
+          and input dimension (they share the training clips, read once). 1 runs every point
+          as its own job, side by side on a cluster, right where a fit takes minutes (GRID);
+          raise it where a point's fit takes seconds, about a job's start-up (the demo clip).
+        default: 1
   tracking:
     type: object
     description: Lower-face point tracking (Shi-Tomasi + pyramidal Lucas-Kanade on a point mesh).
