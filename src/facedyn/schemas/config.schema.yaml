@@ -518,7 +518,7 @@ properties:
         default: auto
   sweep:
     type: object
-    description: Grids of the parameter sweep; each point (features, n_det, n_stoch, u_dim) is its own job. Empty lists switch the sweep off. The deterministic settings are chosen on criterion_deterministic, then n_stoch on criterion_stochastic (results/{dataset}/sweep/chosen.json; model.from_sweep fits the final model with them).
+    description: Grids of the parameter sweep; each point (features, n_det, n_stoch, u_dim) is fitted and scored on its own (jobs.sweep_points of them per job). Empty lists switch the sweep off. The deterministic settings are chosen on criterion_deterministic, then n_stoch on criterion_stochastic (results/{dataset}/sweep/chosen.json; model.from_sweep fits the final model with them).
     additionalProperties: false
     default: {}
     properties:
@@ -546,7 +546,7 @@ properties:
       features:
         type: array
         items: {enum: [periodogram, logmel, mfcc]}
-        description: Speech features to try (each combination with the orders and u_dim is its own job); empty = the audio section's features.
+        description: Speech features to try (each combination with the orders and u_dim is a grid point); empty = the audio section's features.
         default: []
       criterion_deterministic:
         enum: [deterministic_rmse_px, deterministic_aperture_corr]
