@@ -19,6 +19,7 @@ rule baselines:
         mem_mb=lambda wildcards, attempt: 3000 * attempt,
         runtime=30,
     threads: 1
+    priority: 1  # on the longest chain (rule fit)
     log:
         "logs/{dataset}/baselines.log",
     benchmark:
@@ -70,6 +71,7 @@ for d in BATCH_DATASETS:
                 mem_mb=lambda wildcards, attempt: 3000 * attempt,
                 runtime=60,
             threads: 1
+            priority: 1  # on the longest chain (rule fit)
             log:
                 f"logs/{d.name}/evaluate/batch{b}.log",
             benchmark:

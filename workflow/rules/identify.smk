@@ -38,6 +38,9 @@ rule fit:
         mem_mb=lambda wildcards, attempt: 4000 * attempt,
         runtime=60,
     threads: 1
+    # the fit, the baselines and the evaluation are the run's longest chain: started before
+    # the sweep, the synthesis and the figures when they are ready at the same time
+    priority: 1
     log:
         "logs/{dataset}/fit.log",
     benchmark:
