@@ -218,7 +218,7 @@ def reference_run(tmp_path_factory) -> tuple[Path, Path]:
 
 
 #: What the two-dataset runs build: both datasets' metrics (tracking, fit, baselines,
-#: evaluation), spk_a's sweep and the summary across them (15 jobs; the figures and videos of
+#: evaluation), spk_a's sweep and the summary across them (16 jobs; the figures and videos of
 #: a dataset are the one-dataset tests' business).
 TWO_DATASET_TARGETS = ("results/summary/metrics.tsv", "results/spk_a/sweep/summary.tsv")
 
