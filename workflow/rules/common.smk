@@ -375,12 +375,15 @@ def setting(section, key=None):
     return lambda wildcards: DATASETS[wildcards.dataset].config[section][key]
 
 
+def section_without(d, section, *keys):
+    """Dataset ``d``'s ``section`` of the config less ``keys`` (keys a rule's job does not
+    read, so that changing them does not rerun it)."""
+    return {k: v for k, v in d.config[section].items() if k not in keys}
+
+
 def setting_without(section, *keys):
-    """A params function: the job's dataset's ``section`` less ``keys`` (keys a rule's job
-    does not read, so that changing them does not rerun it)."""
-    return lambda wildcards: {
-        k: v for k, v in DATASETS[wildcards.dataset].config[section].items() if k not in keys
-    }
+    """A params function: :func:`section_without` of the job's dataset."""
+    return lambda wildcards: section_without(DATASETS[wildcards.dataset], section, *keys)
 
 
 def dataset_file(pattern, dataset):
@@ -478,14 +481,6 @@ def train_inputs(wildcards):
         "tracks": clip_files("tracks", d, d.train),
         "sounds": separate_sounds(d, d.train),
         "videos": [d.video[c] for c in d.train],
-    }
-
-
-def test_inputs(wildcards):
-    d = ds(wildcards)
-    return {
-        "test_tracks": clip_files("tracks", d, d.test),
-        "test_sounds": [sound_of(d.name, c) for c in d.test],
     }
 
 

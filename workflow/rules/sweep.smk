@@ -32,7 +32,7 @@ for d in BATCH_DATASETS:
                 ],
                 test_sounds=[sound_of(d.name, c) for c in d.test],
                 audio=d.config["audio"],
-                model={k: v for k, v in d.config["model"].items() if k != "from_sweep"},
+                model=section_without(d, "model", "from_sweep"),
                 split=d.config["split"],
                 samples=d.config["sweep"]["samples"],
                 seed=d.config["synthesis"]["seed"],
