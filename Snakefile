@@ -5,7 +5,14 @@ from snakemake.utils import min_version
 min_version("9.14.8")
 
 
-configfile: "config/config.yaml"
+# The demo's config only when no --configfile is given (`make demo`, the lint, a bare dry run).
+# A config given on the command line is read alone, each key it leaves out taking the
+# schema's default, as `facedyn fit --config` reads it: were config/config.yaml read first,
+# its demo settings (tracking.stabilize: none, jobs.sweep_points: 6 ...) would fill those
+# keys of the user's config in the workflow and not on the command line.
+if not workflow.overwrite_configfiles:
+
+    configfile: "config/config.yaml"
 
 
 report: "workflow/report/workflow.rst"

@@ -30,6 +30,7 @@ from types import SimpleNamespace
 import pytest
 import soundfile as sf
 import yaml
+from conftest import compare_file
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
@@ -312,6 +313,48 @@ def test_readme_demo_table_is_what_make_demo_gives(clone):
         f"`.venv/bin/python bench/eval_tables.py --dataset {dataset} --update-readme README.md`"
         f" (and check the text around it). make demo gives:\n{proc.stdout}"
     )
+
+
+def test_cli_fit_equals_the_workflow_model_on_grid(clone):
+    """``facedyn fit --config config/grid.yaml`` on the training clips of the clone's GRID run
+    (config/grid.yaml on three of its clips, :func:`_tiny_grid`) gives the model that run's
+    workflow wrote: every array equal, the JSON header equal but for wall-clock timings."""
+    grid_cmd = ".venv/bin/snakemake --configfile config/grid.yaml --cores 2"
+    if grid_cmd not in clone.ran:
+        if grid_cmd in clone.not_run:
+            pytest.skip("the README's GRID run did not run (no GRID data)")
+        pytest.fail(f"the README command {grid_cmd!r} did not run on the fresh clone")
+    work = clone.path
+    cfg = yaml.safe_load((work / "config/grid.yaml").read_text())
+    rows = (work / cfg["clips"]).read_text().splitlines()[1:]
+    clips = [
+        # relative to the clone, as the workflow's clip table resolves them (the model's
+        # header lists the videos as given)
+        str(Path(cfg["clips_root"]) / r.split("\t")[1])
+        for r in rows
+        if r.endswith("\ttrain")
+    ]
+    assert len(clips) == 2, rows
+    proc = subprocess.run(
+        [
+            ".venv/bin/facedyn",
+            "-q",
+            "fit",
+            "--config",
+            "config/grid.yaml",
+            *clips,
+            "--out",
+            "cli_grid.npz",
+        ],
+        cwd=work,
+        env=clone.env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dataset = cfg["dataset"]
+    assert compare_file(work / f"results/{dataset}/model.npz", work / "cli_grid.npz") is None
 
 
 def test_readme_commands_made_what_the_readme_says(clone):

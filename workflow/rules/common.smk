@@ -107,7 +107,7 @@ def read_clips(path, root, where="config"):
     return table.set_index("clip", drop=False)
 
 
-# The config files Snakemake read (config/config.yaml first, then each --configfile on top),
+# The config files Snakemake read (each --configfile in order, or config/config.yaml alone),
 # named in every message about the config.
 CONFIG_WHERE = "config (" + (", ".join(map(str, workflow.configfiles)) or "no file") + ")"
 validated(config, "config.schema.yaml", CONFIG_WHERE)
