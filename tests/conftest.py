@@ -128,7 +128,7 @@ SHARED_RUNS = {
     "test_claims.py": "split",
     "test_truth.py": "split",
 }
-#: The longest groups first, so that two workers end together (measured with --durations).
+#: The longest groups first, so that the workers end together (measured with --durations).
 FIRST = ("two_datasets", "tiny_run", "test_readme.py", "test_slurm_harness.py")
 
 

@@ -3,9 +3,10 @@
 The worktree is cloned into a temporary folder (with its uncommitted changes laid over), and
 each command is run there, in the README's order, through ``bash`` with the machine's plain
 environment: no virtualenv on PATH. Where a run would be long, the clone gets a tiny config or
-the environment points a documented make variable at one (``PYTEST_ARGS=`` for ``make test``,
-``GRID_URL=`` for ``make grid``, which then downloads from a server on 127.0.0.1 serving
-archives made here from ../shared's GRID files); the command line itself is the README's.
+the environment points a documented make variable at one (``PYTEST_ARGS=`` and
+``TEST_WORKERS=`` for ``make test``, ``GRID_URL=`` for ``make grid``, which then downloads
+from a server on 127.0.0.1 serving archives made here from ../shared's GRID files); the
+command line itself is the README's.
 ``make demo`` runs as it is, on config/config.yaml: the README's demo table is what it gives
 (bench/eval_tables.py --readme). The clone shares this checkout's install when it is current
 (CI's own ``make test`` has just made it from a fresh clone; test_make_demo_installs_first
@@ -260,7 +261,8 @@ def test_readme_command_runs_on_a_fresh_clone(clone, cmd):
             "needs a SLURM cluster (tests/workflow/test_slurm_datasets.py runs the profile)"
         )
     if cmd == "make test":
-        extra["PYTEST_ARGS"] = "tests/test_defaults.py -q"
+        # one test file on one worker: the suite's three would each start for a second
+        extra.update(PYTEST_ARGS="tests/test_defaults.py -q", TEST_WORKERS="1")
     elif cmd.endswith("--configfile my.yaml --cores 2"):
         _own_clips(clone.path)
     elif cmd.startswith("make grid"):
