@@ -73,7 +73,8 @@ PY_LT_313 := $(shell $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON)) -c 
 # pip byte-compiles every module it installs, one file after the other (about 39 s of
 # requirements.lock's 60 s here); the locks are installed without it and compileall then
 # compiles the same files with one process per core (a fresh make install on 2 cores:
-# 48-52 s against 59 s).
+# 48-52 s against 59 s), less the packages' own test suites (2617 of the 8683 modules, in
+# folders named test or tests, which nothing imports: 14.6 s of compiling against 22.1 s).
 $(STAMP): requirements.lock requirements-landmarks.lock requirements-landmarks-litert.lock \
 		pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --no-deps --no-compile -r requirements.lock
@@ -84,7 +85,8 @@ else
 	@echo "landmarks: no mediapipe 0.10.14 wheel for this Python; installing the litert engine"
 	$(litert-install)
 endif
-	$(BIN)/python -m compileall -q -j 0 "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+	$(BIN)/python -m compileall -q -j 0 -x '/tests?/' \
+		"$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
 	@$(pip-check)
 	touch $@
 
