@@ -53,7 +53,8 @@ def test_a_given_config_is_read_alone_as_the_command_line_reads_it(tmp_path):
     """``snakemake --configfile my.yaml`` in a folder holding config/config.yaml (as the
     repository's does) gives each key my.yaml leaves out the schema's default, as
     ``facedyn fit --config my.yaml`` does: none of the demo's settings leak in (its
-    ``tracking.stabilize: none``, ``jobs.sweep_points: 6``)."""
+    ``tracking.stabilize: none``, ``jobs.sweep_points: 6``). The config is the two-key
+    my.yaml of the README's "Your own clips"."""
     demo = yaml.safe_load((REPO / "config/config.yaml").read_text())
     assert demo["tracking"]["stabilize"] == "none" and demo["jobs"]["sweep_points"] == 6
     (tmp_path / "config").mkdir()
