@@ -168,6 +168,24 @@ def _json_array(a: np.ndarray):
         return None
 
 
+def cli_fit(
+    work: Path, config: Path | str, clips: list[str], out: str, env: dict | None = None
+) -> Path:
+    """``facedyn -q fit --config CONFIG CLIPS --out OUT`` run in ``work`` (the model the
+    workflow's is compared with); returns ``work / out``."""
+    cmd = [sys.executable, "-m", "facedyn", "-q", "fit", "--config", str(config)]
+    proc = subprocess.run(
+        [*cmd, *clips, "--out", out],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return work / out
+
+
 def compare_file(a: Path, b: Path) -> str | None:
     """None if the two outputs are equal (see module docstring), else what differs."""
     if a.suffix == ".npz":

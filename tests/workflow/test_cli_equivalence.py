@@ -8,44 +8,19 @@ from __future__ import annotations
 
 import ast
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import yaml
-from conftest import compare_file, workflow_rules
+from conftest import cli_fit, compare_file, workflow_rules
 
 from facedyn.config import read_config
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _cli_fit(work: Path, config: Path, clips: list[str], out: str) -> Path:
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "facedyn",
-            "-q",
-            "fit",
-            "--config",
-            str(config),
-            *clips,
-            "--out",
-            out,
-        ],
-        cwd=work,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert proc.returncode == 0, proc.stderr
-    return work / out
-
-
 def test_cli_fit_equals_the_workflow_model_on_the_demo_clip(reference_run):
     work, config = reference_run
-    model = _cli_fit(work, config, ["data/demo/demo.mp4:data/demo/demo.wav"], "cli_model.npz")
+    model = cli_fit(work, config, ["data/demo/demo.mp4:data/demo/demo.wav"], "cli_model.npz")
     assert compare_file(work / "results/tiny/model.npz", model) is None
 
 

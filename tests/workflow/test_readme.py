@@ -31,7 +31,7 @@ from types import SimpleNamespace
 import pytest
 import soundfile as sf
 import yaml
-from conftest import compare_file
+from conftest import cli_fit, compare_file
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
@@ -337,26 +337,9 @@ def test_cli_fit_equals_the_workflow_model_on_grid(clone):
         if r.endswith("\ttrain")
     ]
     assert len(clips) == 2, rows
-    proc = subprocess.run(
-        [
-            ".venv/bin/facedyn",
-            "-q",
-            "fit",
-            "--config",
-            "config/grid.yaml",
-            *clips,
-            "--out",
-            "cli_grid.npz",
-        ],
-        cwd=work,
-        env=clone.env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    model = cli_fit(work, "config/grid.yaml", clips, "cli_grid.npz", env=clone.env)
     dataset = cfg["dataset"]
-    assert compare_file(work / f"results/{dataset}/model.npz", work / "cli_grid.npz") is None
+    assert compare_file(work / f"results/{dataset}/model.npz", model) is None
 
 
 def test_readme_commands_made_what_the_readme_says(clone):
