@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -278,6 +281,36 @@ def test_missing_backend_names_the_install_command(monkeypatch, tmp_path, fresh_
     assert fl.available() is False
     with pytest.raises(LandmarkBackendMissingError, match=r"only mediapipe 0\.10\.14"):
         fl.detect_landmarks(img)
+
+
+_MESH_IMPORTS = """
+import importlib.metadata, json, sys
+import numpy as np
+from facedyn.tracking import landmarks as fl
+fl.detect_landmarks(np.full((96, 96, 3), 128, np.uint8))  # builds and runs the face mesh
+before = sorted(m for m in ("matplotlib", "mediapipe.python.solutions") if m in sys.modules)
+import mediapipe
+print(json.dumps({
+    "before": before,
+    "version": mediapipe.__version__ == importlib.metadata.version("mediapipe"),
+    "graph": mediapipe.solutions.face_mesh._BINARYPB_FILE_PATH == fl._solution()[1],
+}))
+"""
+
+
+def test_the_face_mesh_runs_without_mediapipe_top_level():
+    """The mediapipe face mesh runs without mediapipe's __init__, which imports every
+    solution and matplotlib.pyplot (0.75 s of each tracking process's start-up); mediapipe's
+    top level is all there when used afterwards, and names the graph facedyn runs."""
+    if not fl._mediapipe_ready():
+        pytest.skip("the mediapipe engine is not installed")
+    env = {**os.environ, "FACEDYN_LANDMARKS_ENGINE": "mediapipe"}
+    proc = subprocess.run(
+        [sys.executable, "-c", _MESH_IMPORTS], capture_output=True, text=True, env=env
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got == {"before": [], "version": True, "graph": True}, got
 
 
 # ------------------------------------------------------------------------ the detector

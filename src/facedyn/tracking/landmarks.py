@@ -511,14 +511,76 @@ def _solution() -> tuple[Any, str]:
             f"the installed mediapipe ({root}) has no {missing[0]}: only mediapipe 0.10.14 and "
             f"earlier ship the face-mesh models; {INSTALL_HINT}."
         )
+    if not (root / _FACE_MESH_GRAPH).is_file():
+        raise LandmarkBackendMissingError(
+            f"the installed mediapipe ({root}) has no {_FACE_MESH_GRAPH}; {INSTALL_HINT}."
+        )
     try:
+        _defer_mediapipe_top_level()
         from mediapipe.python.solution_base import SolutionBase
-        from mediapipe.python.solutions import face_mesh
+
+        for name in _FACE_MESH_OPTIONS:  # the option types the graph's calculators read
+            importlib.import_module(f"mediapipe.calculators.{name}_calculator_pb2")
     except ImportError as e:
         raise LandmarkBackendMissingError(
             f"mediapipe is installed but cannot be imported ({e}); {INSTALL_HINT}."
         ) from e
-    return SolutionBase, face_mesh._BINARYPB_FILE_PATH
+    return SolutionBase, f"mediapipe/{_FACE_MESH_GRAPH}"
+
+
+#: The face-mesh graph of mediapipe 0.10.14, inside the package (its solutions.face_mesh
+#: module's ``_BINARYPB_FILE_PATH``), and the calculator option modules that module imports.
+_FACE_MESH_GRAPH = "modules/face_landmark/face_landmark_front_cpu.binarypb"
+_FACE_MESH_OPTIONS = tuple(
+    f"{group}.{name}"
+    for group, names in {
+        "core": ("constant_side_packet", "gate", "split_vector"),
+        "tensor": (
+            "image_to_tensor",
+            "inference",
+            "tensors_to_classification",
+            "tensors_to_detections",
+            "tensors_to_landmarks",
+        ),
+        "tflite": ("ssd_anchors",),
+        "util": (
+            "association",
+            "detections_to_rects",
+            "landmarks_refinement",
+            "logic",
+            "non_max_suppression",
+            "rect_transformation",
+            "thresholding",
+        ),
+    }.items()
+    for name in names
+)
+
+
+def _defer_mediapipe_top_level() -> None:
+    """Import mediapipe's package without running its ``__init__`` until a name of it is used.
+
+    mediapipe/__init__.py imports every solution and the drawing utilities, which import
+    matplotlib.pyplot: 0.75 s of the 1.2 s that importing the face mesh took, in every process
+    that tracks. The face mesh needs only ``mediapipe.python`` and protobuf modules. So the
+    package is registered as a module whose ``__init__`` runs on the first attribute it lacks
+    (``mediapipe.solutions``, ``mediapipe.__version__``): code that uses mediapipe's top level
+    afterwards gets all of it. Nothing is done when mediapipe is imported already.
+    """
+    if "mediapipe" in sys.modules:
+        return
+    spec = importlib.util.find_spec("mediapipe")
+    if spec is None or spec.loader is None or not spec.submodule_search_locations:
+        return  # the import that follows raises the error
+    package = importlib.util.module_from_spec(spec)
+
+    def __getattr__(name: str) -> Any:
+        del package.__dict__["__getattr__"]
+        spec.loader.exec_module(package)
+        return getattr(package, name)
+
+    package.__getattr__ = __getattr__
+    sys.modules["mediapipe"] = package
 
 
 _Found = tuple[list[NDArray[np.float64]], list[tuple[NDArray[np.float64], float]]]
