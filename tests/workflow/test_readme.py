@@ -313,8 +313,22 @@ def test_readme_demo_table_is_what_make_demo_gives(clone):
     assert text[start:end] == proc.stdout, (
         "README.md's demo table is not what make demo gives; after `make demo`, run "
         f"`.venv/bin/python bench/eval_tables.py --dataset {dataset} --update-readme README.md`"
-        f" (and check the text around it). make demo gives:\n{proc.stdout}"
+        f" (and check the text around it). The demo's cross-validated orders move with the"
+        f" machine's floating-point results (README: 'The demo depends on the machine'); this"
+        f" machine: {_machine()}. make demo gives:\n{proc.stdout}"
     )
+
+
+def _machine() -> str:
+    """The CPU model and the vector instructions OpenCV dispatches to, for a failure message."""
+    import cv2
+
+    model = "unknown CPU"
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        found = re.search(r"^model name\s*:\s*(.+)$", cpuinfo.read_text(), re.M)
+        model = found.group(1) if found else model
+    return f"{model}, OpenCV: {cv2.getCPUFeaturesLine()}"
 
 
 def test_cli_fit_equals_the_workflow_model_on_grid(clone):
