@@ -106,6 +106,26 @@ def test_per_sample_kernels_equal_the_one_motion_metrics(rng):
     assert np.isnan(cases[-1][0][2]) and np.isfinite(cases[-1][0][0])
 
 
+def test_batched_kurtosis_equals_scipy_on_each_samples_own_moving_coordinates(rng):
+    T, n_points, S = 40, 9, 5
+    mask = rng.random((T, n_points)) > 0.2
+    smp = rng.laplace(size=(S, T, n_points, 2)).cumsum(axis=1) * 3.0
+    smp[1, :, 2:] = smp[1, :1, 2:]  # sample 1 moves only points 0 and 1
+    smp[3] = smp[3, :1]  # sample 3 never moves
+    got = metrics.increment_kurtosis_each(np.where(mask[:, :, None], smp, 0.0), mask)
+    sm = np.repeat(metrics.step_mask(mask), 2, axis=1)
+    for k in range(S):
+        d = np.diff(smp[k], axis=0).reshape(T - 1, -1)
+        z = [
+            (d[sm[:, c], c] - d[sm[:, c], c].mean()) / d[sm[:, c], c].std()
+            for c in range(d.shape[1])
+            if sm[:, c].sum() >= 2 and d[sm[:, c], c].std() > 1e-9
+        ]
+        want = stats.kurtosis(np.concatenate(z)) if z else np.nan
+        np.testing.assert_allclose(got[k], want, rtol=1e-10, equal_nan=True, err_msg=str(k))
+    assert np.isnan(got[3]) and np.all(np.isfinite(got[[0, 1, 2, 4]]))
+
+
 def test_mouth_choice_follows_the_training_points(rng):
     # ten points, y growing with the index: 5..9 are the lower half (the mouth candidates)
     rest = np.stack([np.linspace(0.0, 30.0, 10), np.arange(10.0) * 4.0], axis=1)

@@ -729,16 +729,28 @@ def increment_kurtosis_each(p: NDArray, m: NDArray) -> NDArray[np.float64]:
         raise InvalidSignalError("increment_kurtosis needs at least 3 frames.")
     sm = np.repeat(step_mask(m), 2, axis=1)  # (T - 1, 2 l) per coordinate
     d = np.diff(p, axis=1).reshape(S, T - 1, -1)
+    d *= sm
     n = sm.sum(axis=0)
-    mean = np.where(n > 0, np.sum(np.where(sm, d, 0.0), axis=1) / np.maximum(n, 1), 0.0)
-    d = np.where(sm, d - mean[:, None], 0.0)
-    sd = np.sqrt(np.sum(d**2, axis=1) / np.maximum(n, 1))  # (S, 2 l)
+    d -= d.sum(axis=1)[:, None] / np.maximum(n, 1)
+    d *= sm  # each coordinate's scored increments, centred; 0 elsewhere
+    d2 = d * d
+    s2 = d2.sum(axis=1)  # (S, 2 l)
+    sd = np.sqrt(s2 / np.maximum(n, 1))
     scale = np.maximum(1.0, np.abs(p).reshape(S, -1).max(axis=1))
     keep = (sd > 1e-9 * scale[:, None]) & (n >= 2)
-    out = np.full(S, math.nan)
-    for k in np.flatnonzero(keep.any(axis=1)):  # each pools its own moving coordinates
-        z = (d[k][:, keep[k]] / sd[k, keep[k]])[sm[:, keep[k]]]
-        z = z - z.mean()
-        m2 = float(np.mean(z**2))
-        out[k] = np.mean(z**4) / m2**2 - 3.0  # stats.kurtosis(fisher, bias) without its wrapper
+    # Each sample pools its own moving coordinates, each scaled by its sd: the pooled raw
+    # moments are sums over coordinates of the per-coordinate power sums (one pass each),
+    # then central moments about the pooled mean (which is 0 up to rounding).
+    inv = np.where(keep, 1.0 / np.where(keep, sd, 1.0), 0.0)
+    s1 = d.sum(axis=1)
+    s3 = (d2 * d).sum(axis=1)
+    d2 *= d2
+    s4 = d2.sum(axis=1)
+    cnt = np.maximum((keep * n).sum(axis=1), 1)
+    z1, z2, z3, z4 = ((s * inv**k).sum(axis=1) / cnt for k, s in enumerate((s1, s2, s3, s4), 1))
+    m2 = z2 - z1**2
+    m4 = z4 - 4 * z1 * z3 + 6 * z1**2 * z2 - 3 * z1**4
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = m4 / m2**2 - 3.0  # stats.kurtosis(fisher, bias), pooled
+    out[~keep.any(axis=1)] = math.nan
     return out
