@@ -77,10 +77,15 @@ def same_as_clean_start(tr: Tracks, path: Path, first: int, tmp: Path) -> None:
     d = np.linalg.norm(tr.raw_points()[first:] - alone.raw_points()[:n], axis=2)
     assert np.nanmedian(d) < 0.05, np.nanmedian(d)
     if landmarks.available():
-        lossless = tmp / "tail.mp4"
+        # both against the detector's lips on the same frames from the same start: the tail
+        # alone, and the tail after black frames where the broken start was (the detector
+        # finds no face there and starts afresh, as on the tail alone)
+        lossless, padded = tmp / "tail.mp4", tmp / "padded.mp4"
         media.write_video(lossless, np.stack(tail), tr.fps, crf=0, preset="ultrafast")
+        black = np.zeros((first, *tail[0].shape), tail[0].dtype)
+        media.write_video(padded, np.concatenate([black, tail]), tr.fps, crf=0, preset="ultrafast")
         r_alone = lip_r(alone, lossless)
-        assert lip_r(tr, path) >= r_alone - 0.02
+        assert lip_r(tr, padded) >= r_alone - 0.02
 
 
 @pytest.fixture(scope="module")
