@@ -12,7 +12,8 @@ clone's ``make demo`` by tests/workflow/test_readme.py) is ``--readme``; after `
 
     .venv/bin/python bench/eval_tables.py --dataset demo_half --update-readme README.md
 
-writes it into the README.
+writes it into the README, with the line naming the machine it was made on
+(:func:`machine`): the demo's numbers move with the CPU's floating-point kernels.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import platform
 import re
 from pathlib import Path
 
@@ -158,6 +160,49 @@ def readme_span(text: str) -> tuple[int, int]:
     return start, end
 
 
+#: The README line after the demo table that names the machine it was made on.
+MACHINE_LINE = "Made on: `{}` (the numbers move with the CPU; see below)."
+_MACHINE_RE = re.compile(r"^Made on: `(.+)` \(the numbers move with the CPU; see below\)\.\n", re.M)
+
+
+def machine() -> str:
+    """The CPU that made a run's numbers: vendor, family and model (which choose OpenBLAS's
+    and the landmark model's kernels) and the widest vector instructions, from /proc/cpuinfo;
+    elsewhere the platform's processor name."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.is_file():
+        return f"{platform.machine()} {platform.processor()}".strip()
+    first = cpuinfo.read_text().split("\n\n")[0]
+    field = dict(
+        (k.strip(), v.strip()) for k, _, v in (ln.partition(":") for ln in first.splitlines())
+    )
+    flags = set(field.get("flags", "").split())
+    vector = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return (
+        f"{field.get('model name', 'unknown CPU')} ({field.get('vendor_id', '?')} family "
+        f"{field.get('cpu family', '?')} model {field.get('model', '?')}), {vector}"
+    )
+
+
+def readme_machine(text: str) -> tuple[int, int, str | None]:
+    """Where the machine line of the demo table is (after the table and one blank line) and
+    the machine it names; ``(end, end, None)`` after the table when there is none."""
+    _, end = readme_span(text)
+    found = _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
+    if found is None:
+        return end, end, None
+    return found.start(), found.end(), found.group(1)
+
+
+def update_readme(text: str, root: Path) -> str:
+    """``text`` with the demo table of the run in ``root`` and this machine's line."""
+    start, end = readme_span(text)
+    text = text[:start] + readme_table(root) + "\n" + text[end:]
+    a, b, name = readme_machine(text)
+    line = MACHINE_LINE.format(machine()) + "\n"
+    return text[:a] + (line if name is not None else "\n" + line) + text[b:]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", required=True)
@@ -174,8 +219,7 @@ def main() -> None:
         return
     if args.update_readme:
         text = args.update_readme.read_text()
-        start, end = readme_span(text)
-        new = text[:start] + readme_table(root) + "\n" + text[end:]
+        new = update_readme(text, root)
         args.update_readme.write_text(new)
         same = "unchanged" if new == text else "rewritten"
         print(f"{args.update_readme}: the demo table {same} from {root}/metrics.tsv")

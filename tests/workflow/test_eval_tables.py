@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -99,6 +100,22 @@ def test_the_readme_table_is_found_where_the_readme_has_it(tables):
     assert not text[end:].startswith("|")
 
 
+def test_machine_line_is_written_once_after_the_table(tables, tmp_path):
+    root = _results(tmp_path)
+    text = "# x\n\n" + tables.README_SECTION + "\n\nIntro.\n\n| method | samples |\n\n(Mean.)\n"
+    once = tables.update_readme(text, root)
+    twice = tables.update_readme(once, root)
+    assert once == twice and once.count("Made on: ") == 1
+    _, b, made_on = tables.readme_machine(once)
+    assert made_on == tables.machine() and once[b:] == "\n(Mean.)\n"
+    other = once.replace(made_on, "Other CPU (x family 1 model 2), AVX2")
+    assert tables.readme_machine(other)[2].startswith("Other CPU")
+    assert tables.update_readme(other, root) == once
+    assert re.search(r"family \S+ model \S+\), (AVX-512|AVX2|no AVX2)$", made_on) or not (
+        Path("/proc/cpuinfo").is_file()
+    )
+
+
 def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
     _results(tmp_path)
     readme = tmp_path / "README.md"
@@ -111,6 +128,10 @@ def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
     start, end = tables.readme_span(after)
     assert after[start:end] == printed.stdout
     old_start, old_end = tables.readme_span(before)
-    assert after[:start] == before[:old_start] and after[end:] == before[old_end:]
+    a, b, made_on = tables.readme_machine(after)
+    old_a, old_b, _ = tables.readme_machine(before)
+    assert made_on == tables.machine() and a == end + 1  # the machine line after a blank line
+    assert after[:start] == before[:old_start] and after[end:a] == before[old_end:old_a]
+    assert after[b:] == before[old_b:]  # the line replaced, nothing else
     again = subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, text=True)
     assert "the demo table unchanged" in again.stdout and readme.read_text() == after

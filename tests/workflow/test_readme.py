@@ -310,25 +310,30 @@ def test_readme_demo_table_is_what_make_demo_gives(clone):
     spec.loader.exec_module(tables)
     text = (clone.path / "README.md").read_text()
     start, end = tables.readme_span(text)
-    assert text[start:end] == proc.stdout, (
-        "README.md's demo table is not what make demo gives; after `make demo`, run "
-        f"`.venv/bin/python bench/eval_tables.py --dataset {dataset} --update-readme README.md`"
-        f" (and check the text around it). The demo's cross-validated orders move with the"
-        f" machine's floating-point results (README: 'The demo depends on the machine'); this"
-        f" machine: {_machine()}. make demo gives:\n{proc.stdout}"
+    made_on, here = tables.readme_machine(text)[2], tables.machine()
+    assert made_on is not None, "README.md: no 'Made on' line after the demo table"
+    if text[start:end] == proc.stdout:
+        return
+    fix = (
+        "after `make demo`, run `.venv/bin/python bench/eval_tables.py --dataset "
+        f"{dataset} --update-readme README.md` (and check the text around it)"
     )
+    if made_on == here:
+        pytest.fail(
+            f"README.md's demo table is not what make demo gives on the machine it was made on "
+            f"({here}); {fix}. make demo gives:\n{proc.stdout}"
+        )
 
+    # Another CPU: the demo's numbers move with its floating-point kernels (README: "The
+    # demo depends on the machine"), so only the table's frame is checked here.
+    def frame(table: str) -> list[tuple[str, str]]:
+        return [tuple(cells.split(" | ")[:2]) for cells in table.splitlines()]
 
-def _machine() -> str:
-    """The CPU model and the vector instructions OpenCV dispatches to, for a failure message."""
-    import cv2
-
-    model = "unknown CPU"
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        found = re.search(r"^model name\s*:\s*(.+)$", cpuinfo.read_text(), re.M)
-        model = found.group(1) if found else model
-    return f"{model}, OpenCV: {cv2.getCPUFeaturesLine()}"
+    assert frame(text[start:end]) == frame(proc.stdout), f"the demo table's rows or columns; {fix}"
+    pytest.skip(
+        f"README.md's demo table was made on {made_on}; this machine ({here}) gives other "
+        f"numbers, checked only where the table was made:\n{proc.stdout}"
+    )
 
 
 def test_cli_fit_equals_the_workflow_model_on_grid(clone):
