@@ -142,24 +142,6 @@ def readme_table(root: Path) -> str:
     return "\n".join(method_table(t, list(README_ROWS), list(README_COLUMNS), samples_drawn(root)))
 
 
-def readme_span(text: str) -> tuple[int, int]:
-    """Where the demo table is in the README's ``text`` (start and end offsets, the end
-    after its last line's newline)."""
-    section = text.find(README_SECTION + "\n")
-    if section < 0:
-        raise SystemExit(f"README: no section {README_SECTION!r}")
-    body = section + len(README_SECTION)
-    following = re.compile(r"^#{1,6} ", re.M).search(text, body)
-    start = text.find("\n" + README_HEADER, body, following.start() if following else len(text))
-    if start < 0:
-        raise SystemExit(f"README: no table starting {README_HEADER!r} under {README_SECTION!r}")
-    start += 1
-    end = start
-    while text.startswith("|", end):
-        end = text.find("\n", end) + 1 or len(text)
-    return start, end
-
-
 #: The README line after the demo table that names the machine it was made on.
 MACHINE_LINE = "Made on: `{}` (the numbers move with the CPU; see below)."
 _MACHINE_RE = re.compile(r"^Made on: `(.+)` \(the numbers move with the CPU; see below\)\.\n", re.M)
@@ -184,10 +166,44 @@ def machine() -> str:
     )
 
 
-def readme_machine(text: str) -> tuple[int, int, str | None]:
-    """Where the machine line of the demo table is (after the table and one blank line) and
-    the machine it names; ``(end, end, None)`` after the table when there is none."""
-    _, end = readme_span(text)
+def readme_tables(text: str) -> list[tuple[int, int, str | None]]:
+    """Every demo table in the README's ``text``: its start and end offsets (the end after its
+    last line's newline) and the machine its "Made on" line names (after one blank line;
+    ``None`` without one). The first is the one the README discusses; the others are the
+    same table from other machines, under "The demo depends on the machine"."""
+    section = text.find(README_SECTION + "\n")
+    if section < 0:
+        raise SystemExit(f"README: no section {README_SECTION!r}")
+    body = section + len(README_SECTION)
+    following = re.compile(r"^#{1,6} ", re.M).search(text, body)
+    stop = following.start() if following else len(text)
+    found: list[tuple[int, int, str | None]] = []
+    pos = body
+    while (start := text.find("\n" + README_HEADER, pos, stop)) >= 0:
+        start += 1
+        end = start
+        while text.startswith("|", end):
+            end = text.find("\n", end) + 1 or len(text)
+        line = _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
+        found.append((start, end, line.group(1) if line else None))
+        pos = end
+    if not found:
+        raise SystemExit(f"README: no table starting {README_HEADER!r} under {README_SECTION!r}")
+    return found
+
+
+def readme_span(text: str, made_on: str | None = None) -> tuple[int, int]:
+    """Where the demo table made on the machine ``made_on`` is in the README's ``text``; the
+    first table when ``made_on`` is None or no table names it."""
+    tables = readme_tables(text)
+    mine = [(s, e) for s, e, m in tables if made_on is not None and m == made_on]
+    return mine[0] if mine else tables[0][:2]
+
+
+def readme_machine(text: str, made_on: str | None = None) -> tuple[int, int, str | None]:
+    """Where the machine line of that table is and the machine it names; ``(end, end, None)``
+    after the table when there is none."""
+    _, end = readme_span(text, made_on)
     found = _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
     if found is None:
         return end, end, None
@@ -195,11 +211,13 @@ def readme_machine(text: str) -> tuple[int, int, str | None]:
 
 
 def update_readme(text: str, root: Path) -> str:
-    """``text`` with the demo table of the run in ``root`` and this machine's line."""
-    start, end = readme_span(text)
+    """``text`` with the demo table of the run in ``root`` and this machine's line, in place of
+    this machine's table where the README has one, else of the first table."""
+    here = machine()
+    start, end = readme_span(text, here)
     text = text[:start] + readme_table(root) + "\n" + text[end:]
-    a, b, name = readme_machine(text)
-    line = MACHINE_LINE.format(machine()) + "\n"
+    a, b, name = readme_machine(text, here)
+    line = MACHINE_LINE.format(here) + "\n"
     return text[:a] + (line if name is not None else "\n" + line) + text[b:]
 
 

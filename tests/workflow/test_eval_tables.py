@@ -116,6 +116,34 @@ def test_machine_line_is_written_once_after_the_table(tables, tmp_path):
     )
 
 
+def test_each_machine_has_its_table_and_update_replaces_only_this_machines(
+    tables, tmp_path, monkeypatch
+):
+    root = _results(tmp_path)
+    line = tables.MACHINE_LINE.format
+    text = (
+        "# x\n\n"
+        + tables.README_SECTION
+        + "\n\n| method | samples |\n| old A |\n\n"
+        + line("CPU A")
+        + "\n\nProse.\n\n| method | samples |\n| old B |\n\n"
+        + line("CPU B")
+        + "\n\n### Next\n\n| method | samples |\n"
+    )
+    found = tables.readme_tables(text)
+    assert [m for _, _, m in found] == ["CPU A", "CPU B"]  # not the table after the section
+    assert text[slice(*tables.readme_span(text, "CPU B"))] == "| method | samples |\n| old B |\n"
+    assert tables.readme_span(text, "CPU C") == tables.readme_span(text) == found[0][:2]
+    monkeypatch.setattr(tables, "machine", lambda: "CPU B")
+    b = tables.update_readme(text, root)
+    assert "| old A |" in b and "| old B |" not in b and b.count("Made on: ") == 2
+    assert b[slice(*tables.readme_span(b, "CPU B"))] == tables.readme_table(root) + "\n"
+    monkeypatch.setattr(tables, "machine", lambda: "CPU C")  # a new machine: the first table
+    c = tables.update_readme(text, root)
+    assert [m for _, _, m in tables.readme_tables(c)] == ["CPU C", "CPU B"]
+    assert "| old A |" not in c and "| old B |" in c
+
+
 def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
     _results(tmp_path)
     readme = tmp_path / "README.md"
@@ -125,12 +153,13 @@ def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
     printed = subprocess.run([*cmd, "--readme"], capture_output=True, text=True, check=True)
     subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, check=True)
     after = readme.read_text()
-    start, end = tables.readme_span(after)
+    here = tables.machine()  # this machine's table where the README has one, else the first
+    start, end = tables.readme_span(after, here)
     assert after[start:end] == printed.stdout
-    old_start, old_end = tables.readme_span(before)
-    a, b, made_on = tables.readme_machine(after)
-    old_a, old_b, _ = tables.readme_machine(before)
-    assert made_on == tables.machine() and a == end + 1  # the machine line after a blank line
+    old_start, old_end = tables.readme_span(before, here)
+    a, b, made_on = tables.readme_machine(after, here)
+    old_a, old_b, _ = tables.readme_machine(before, here)
+    assert made_on == here and a == end + 1  # the machine line after a blank line
     assert after[:start] == before[:old_start] and after[end:a] == before[old_end:old_a]
     assert after[b:] == before[old_b:]  # the line replaced, nothing else
     again = subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, text=True)

@@ -309,16 +309,17 @@ def test_readme_demo_table_is_what_make_demo_gives(clone):
     tables = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tables)
     text = (clone.path / "README.md").read_text()
-    start, end = tables.readme_span(text)
-    made_on, here = tables.readme_machine(text)[2], tables.machine()
-    assert made_on is not None, "README.md: no 'Made on' line after the demo table"
+    here = tables.machine()
+    made_on = [m for _, _, m in tables.readme_tables(text)]
+    assert None not in made_on, "README.md: a demo table without a 'Made on' line after it"
+    start, end = tables.readme_span(text, here)
     if text[start:end] == proc.stdout:
         return
     fix = (
         "after `make demo`, run `.venv/bin/python bench/eval_tables.py --dataset "
         f"{dataset} --update-readme README.md` (and check the text around it)"
     )
-    if made_on == here:
+    if here in made_on:
         pytest.fail(
             f"README.md's demo table is not what make demo gives on the machine it was made on "
             f"({here}); {fix}. make demo gives:\n{proc.stdout}"
@@ -331,8 +332,8 @@ def test_readme_demo_table_is_what_make_demo_gives(clone):
 
     assert frame(text[start:end]) == frame(proc.stdout), f"the demo table's rows or columns; {fix}"
     pytest.skip(
-        f"README.md's demo table was made on {made_on}; this machine ({here}) gives other "
-        f"numbers, checked only where the table was made:\n{proc.stdout}"
+        f"README.md's demo tables were made on {'; '.join(made_on)}; this machine ({here}) "
+        f"gives other numbers, checked only where a table was made:\n{proc.stdout}"
     )
 
 
