@@ -1,6 +1,9 @@
 """Where a workflow run's time goes: Snakemake's per-job benchmarks summed per rule.
 
-Every job writes a ``benchmarks/.../*.tsv`` (wall seconds, CPU seconds, peak memory).
+Every job writes a ``benchmarks/.../*.tsv`` (wall seconds, CPU seconds, peak memory), and
+its log ends with its CPU seconds and peak memory from ``getrusage``, which this prefers:
+Snakemake samples a job every 30 s after its first 15 s, so its benchmark's CPU time and peak
+memory miss up to 30 s at the end of a longer job (a GRID evaluate batch: 15 of its 38 CPU s).
 This sums them per rule for one config's datasets and their clips and prints a Markdown table
 (wall time is per job; on 2 cores two jobs run side by side, so the run's wall time is about
 half the sum when the machine is otherwise idle).
@@ -11,6 +14,7 @@ half the sum when the machine is otherwise idle).
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -40,15 +44,32 @@ def collect(config: Path, root: Path) -> pd.DataFrame:
         if not f.is_file():
             continue
         b = pd.read_csv(f, sep="\t").iloc[-1]
+        log = root / "logs" / f.relative_to(root / "benchmarks").with_suffix(".log")
+        own = job_resources(log)
         rows.append(
             {
                 "rule": rule_of(f),
                 "wall_s": float(b["s"]),
-                "cpu_s": float(b["cpu_time"]),
-                "max_rss_mb": float(b["max_rss"]),
+                "cpu_s": own[0] if own else float(b["cpu_time"]),
+                "max_rss_mb": own[1] if own else float(b["max_rss"]),
+                "own": own is not None,
             }
         )
     return pd.DataFrame(rows)
+
+
+_RESOURCES = re.compile(r"^job resources: cpu_s=([\d.]+) max_rss_mb=([\d.]+) ", re.M)
+
+
+def job_resources(log: Path) -> tuple[float, float] | None:
+    """(CPU s, peak RSS MB) from the last line a job's log has from facedyn
+    (``facedyn.pipeline._common.resources_line``), or None for a log without it (a job of
+    an older facedyn). Snakemake's benchmark samples a job every 30 s after its first 15 s,
+    so its CPU time and peak memory miss the end of a longer job."""
+    if not log.is_file():
+        return None
+    found = _RESOURCES.findall(log.read_text(errors="replace"))
+    return (float(found[-1][0]), float(found[-1][1])) if found else None
 
 
 def main() -> None:
@@ -74,6 +95,12 @@ def main() -> None:
         g["cpu_s"].sum() / g["jobs"].sum(),
         g["max_rss_mb"].max(),
     ]
+    own = int(t["own"].sum())
+    print(
+        f"CPU and peak RSS of {own} of {len(t)} jobs from their logs' getrusage line; "
+        f"{len(t) - own} from Snakemake's sampled benchmark (which misses the end of a job "
+        "longer than 15 s). Wall time from the benchmark.\n"
+    )
     print(
         "| rule | jobs | wall s (sum) | wall s per job | CPU s (sum) | CPU s per job "
         "| peak RSS MB |"

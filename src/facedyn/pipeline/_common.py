@@ -46,6 +46,29 @@ def run_logged(log: PathLike, fn, *args: Any, **kwargs: Any) -> Any:
         except BaseException:
             traceback.print_exc(file=sys.stderr)
             raise
+        finally:
+            print(resources_line(), file=sys.stderr)
+
+
+#: The last line of a rule's log (:func:`run_logged`): the job's CPU time and peak memory.
+RESOURCES = (
+    "job resources: cpu_s={:.2f} max_rss_mb={:.1f} "
+    "(getrusage: this process from its start, and the children it waited for)"
+)
+
+
+def resources_line() -> str:
+    """This process's CPU seconds (user and system, with the children it waited for) and its
+    peak resident memory (or the largest child's, if larger), from ``getrusage``. Snakemake's
+    ``benchmark:`` samples a job every 30 s after its first 15 s and keeps the last sample, so
+    for a longer job its ``cpu_time`` and ``max_rss`` miss up to 30 s of the end;
+    ``bench/workflow_time.py`` reads this line instead."""
+    import resource
+
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    return RESOURCES.format(cpu, max(me.ru_maxrss, kids.ru_maxrss) / 1024)  # Linux: KiB
 
 
 def for_each_clip(
