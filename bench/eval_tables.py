@@ -166,6 +166,11 @@ def machine() -> str:
     )
 
 
+def _machine_line(text: str, end: int) -> re.Match | None:
+    """The "Made on" line after the table that ends at ``end`` (after one blank line)."""
+    return _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
+
+
 def readme_tables(text: str) -> list[tuple[int, int, str | None]]:
     """Every demo table in the README's ``text``: its start and end offsets (the end after its
     last line's newline) and the machine its "Made on" line names (after one blank line;
@@ -184,7 +189,7 @@ def readme_tables(text: str) -> list[tuple[int, int, str | None]]:
         end = start
         while text.startswith("|", end):
             end = text.find("\n", end) + 1 or len(text)
-        line = _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
+        line = _machine_line(text, end)
         found.append((start, end, line.group(1) if line else None))
         pos = end
     if not found:
@@ -204,7 +209,7 @@ def readme_machine(text: str, made_on: str | None = None) -> tuple[int, int, str
     """Where the machine line of that table is and the machine it names; ``(end, end, None)``
     after the table when there is none."""
     _, end = readme_span(text, made_on)
-    found = _MACHINE_RE.match(text, end + 1) if text.startswith("\n", end) else None
+    found = _machine_line(text, end)
     if found is None:
         return end, end, None
     return found.start(), found.end(), found.group(1)

@@ -14,11 +14,12 @@ half the sum when the machine is otherwise idle).
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import pandas as pd
 import yaml
+
+from facedyn.pipeline._common import job_resources  # the last line of each rule's log
 
 
 def rule_of(path: Path) -> str:
@@ -56,20 +57,6 @@ def collect(config: Path, root: Path) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
-
-
-_RESOURCES = re.compile(r"^job resources: cpu_s=([\d.]+) max_rss_mb=([\d.]+) ", re.M)
-
-
-def job_resources(log: Path) -> tuple[float, float] | None:
-    """(CPU s, peak RSS MB) from the last line a job's log has from facedyn
-    (``facedyn.pipeline._common.resources_line``), or None for a log without it (a job of
-    an older facedyn). Snakemake's benchmark samples a job every 30 s after its first 15 s,
-    so its CPU time and peak memory miss the end of a longer job."""
-    if not log.is_file():
-        return None
-    found = _RESOURCES.findall(log.read_text(errors="replace"))
-    return (float(found[-1][0]), float(found[-1][1])) if found else None
 
 
 def main() -> None:

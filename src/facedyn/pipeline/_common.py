@@ -71,6 +71,19 @@ def resources_line() -> str:
     return RESOURCES.format(cpu, max(me.ru_maxrss, kids.ru_maxrss) / 1024)  # Linux: KiB
 
 
+def job_resources(log: PathLike) -> tuple[float, float] | None:
+    """(CPU s, peak RSS MB) from the last :data:`RESOURCES` line of a rule's log, or None for
+    a log without one (missing, or written by an older facedyn)."""
+    import re
+
+    path = Path(log)
+    if not path.is_file():
+        return None
+    pattern = r"^job resources: cpu_s=([\d.]+) max_rss_mb=([\d.]+) "
+    found = re.findall(pattern, path.read_text(errors="replace"), re.M)
+    return (float(found[-1][0]), float(found[-1][1])) if found else None
+
+
 def for_each_clip(
     fn: Callable[[Any], Any], items: Sequence[Any], what: str, name: Callable[[Any], Any]
 ) -> None:
