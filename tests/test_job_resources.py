@@ -33,6 +33,18 @@ _JOB = textwrap.dedent(
 )
 
 
+#: Starts the job of _JOB (its arguments after ours) from a process that holds 900 MiB.
+_BIG_PARENT = textwrap.dedent(
+    """
+    import subprocess, sys
+    import numpy as np
+
+    held = np.ones(900 * 2**20 // 8)  # every page touched
+    sys.exit(subprocess.run([sys.executable, *sys.argv[1:]]).returncode)
+    """
+)
+
+
 def _workflow_time():
     spec = importlib.util.spec_from_file_location("wt", REPO / "bench" / "workflow_time.py")
     mod = importlib.util.module_from_spec(spec)
@@ -40,12 +52,15 @@ def _workflow_time():
     return mod
 
 
-@pytest.mark.parametrize("outcome", ["ok", "fail"])
-def test_the_log_ends_with_the_jobs_cpu_and_peak_memory(tmp_path, outcome):
+@pytest.mark.parametrize(
+    "outcome, parent", [("ok", False), ("fail", False), ("ok", True)], ids=["ok", "fail", "big"]
+)
+def test_the_log_ends_with_the_jobs_cpu_and_peak_memory(tmp_path, outcome, parent):
+    """``big``: the job is started directly by a process of 900 MiB, whose peak Linux's
+    ``ru_maxrss`` would carry into the job across ``exec``; the job's own peak is reported."""
     log = tmp_path / "job.log"
-    proc = subprocess.run(
-        [sys.executable, "-c", _JOB, str(log), outcome], capture_output=True, text=True
-    )
+    start = [sys.executable, "-c", _BIG_PARENT] if parent else [sys.executable]
+    proc = subprocess.run([*start, "-c", _JOB, str(log), outcome], capture_output=True, text=True)
     assert proc.returncode == (0 if outcome == "ok" else 1), proc.stderr[-2000:]
     text = log.read_text()
     assert text.splitlines()[-1].startswith("job resources: ")

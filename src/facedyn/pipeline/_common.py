@@ -62,13 +62,37 @@ def resources_line() -> str:
     peak resident memory (or the largest child's, if larger), from ``getrusage``. Snakemake's
     ``benchmark:`` samples a job every 30 s after its first 15 s and keeps the last sample, so
     for a longer job its ``cpu_time`` and ``max_rss`` miss up to 30 s of the end;
-    ``bench/workflow_time.py`` reads this line instead."""
+    ``bench/workflow_time.py`` reads this line instead.
+
+    The process's own peak is its memory map's high-water mark (``VmHWM``) where Linux gives
+    it: ``getrusage``'s ``ru_maxrss`` of a process started by ``exec`` also holds the peak of
+    the process that started it (Linux keeps the larger of the two across ``exec``), so a job
+    started directly by a large process (a test runner, a cluster wrapper) would report that
+    process's memory as its own."""
     import resource
 
     me = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
-    return RESOURCES.format(cpu, max(me.ru_maxrss, kids.ru_maxrss) / 1024)  # Linux: KiB
+    import sys
+
+    per_mb = 1024.0 * (1024.0 if sys.platform == "darwin" else 1.0)  # bytes on macOS, else KiB
+    own = _peak_rss_kib()
+    own_mb = own / 1024 if own is not None else me.ru_maxrss / per_mb
+    return RESOURCES.format(cpu, max(own_mb, kids.ru_maxrss / per_mb))
+
+
+def _peak_rss_kib() -> float | None:
+    """``VmHWM`` of /proc/self/status in KiB (this process since its ``exec``), or None where
+    there is none (not Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1])
+    except OSError:
+        return None
+    return None
 
 
 def job_resources(log: PathLike) -> tuple[float, float] | None:
