@@ -92,6 +92,45 @@ def test_one_unit_of_every_frame_scores_as_the_part(split):
     assert np.allclose(got.to_numpy(float), [rows[0][c] for c in COLUMNS], equal_nan=True)
 
 
+def test_units_score_as_each_unit_scored_on_its_own(split, rng):
+    """The units take the part's per-frame energy scores, variogram scores and coverage
+    counts sliced (_score_unit's ``frames``) instead of scoring again: their rows are what
+    scoring each unit on its own gives, bit for bit, and so are the coverage by frame."""
+    import dataclasses
+
+    from facedyn.evaluate import protocol, scores
+
+    truth = np.nan_to_num(split.part.points)
+    T = truth.shape[0]
+    samples = {
+        "truth": truth[None],
+        "one": truth[None] + rng.normal(0.0, 1.0, (1, *truth.shape)),
+        "many": truth[None] + rng.normal(0.3, 2.0, (20, *truth.shape)),
+    }
+    kw = dict(fps=split.fps, params=split.params, seed=split.seed)
+    ev = protocol.score_methods(samples, split.train, split.part, **kw)
+    assert len(ev.meta["units"]) > 1
+    tep, mask, smp, ctx, _lm, units = protocol._scoring_inputs(
+        samples, split.train, split.part, window_ms=40.0, n_mouth=8, start=0, **kw
+    )
+    for u, (a, b) in enumerate(units):
+        sub = {k: v[:, a:b] for k, v in smp.items()}
+        uctx = dataclasses.replace(ctx, env=ctx.env[a:b])
+        rows, _, _ = protocol._score_unit(tep[a:b], mask[a:b], sub, None, uctx)
+        got = ev.units[ev.units["unit"] == u].set_index("method")
+        for row in rows:
+            for c in COLUMNS:
+                want, have = row[c], got.loc[row["method"], c]
+                assert (np.isnan(want) and np.isnan(have)) or want == have, (u, row["method"], c)
+    filled = np.where(mask[:, :, None], tep, 0.0)
+    for level in (50, 90):
+        c, n = scores.coverage_by_frame(filled, smp["many"], level / 100, mask)
+        by_frame = ev.meta["coverage_by_frame"]
+        assert np.array_equal(by_frame[f"coverage_{level}"]["many"], c, equal_nan=True)
+        assert np.array_equal(by_frame["scored"], n)
+    assert T == ev.meta["n_test"]
+
+
 def test_split_table_names_unknown_columns_and_methods(split):
     with pytest.raises(ValueError, match=r"unknown columns \['rmse'\] and methods \['arx'\]"):
         split_table(split.model, split.train, split.part, ("rmse",), methods=("arx",))

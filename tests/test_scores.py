@@ -6,9 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from facedyn.errors import InvalidSignalError
 from facedyn.evaluate.scores import (
+    coverage_by_frame,
+    coverage_counts,
     energy_score,
     interval_coverage,
+    interval_coverages,
     log_spectral_distance,
     pit_deviation,
     pit_histogram,
@@ -89,6 +93,31 @@ def test_coverage_and_pit_of_calibrated_and_overconfident_samplers(rng):
     assert pit_deviation(h_narrow) > 0.3
     assert h_narrow[0] > 3 * h_narrow[5] and h_narrow[-1] > 3 * h_narrow[5]  # U shape
     np.testing.assert_array_equal(pit_values(truth, good, seed=3), pit_values(truth, good, seed=3))
+
+
+def test_coverage_counts_give_the_coverage_of_any_frames(rng):
+    T, l, S = 60, 7, 20
+    mu = rng.standard_normal((T, l, 2))
+    truth = mu + rng.standard_normal((T, l, 2))
+    samples = mu + rng.standard_normal((S, T, l, 2))
+    mask = rng.random((T, l)) > 0.2
+    mask[10] = False  # a frame with nothing scored
+    inside, scored = coverage_counts(truth, samples, [0.5, 0.9], mask)
+    assert inside.shape == (2, T) and scored.dtype == np.int64 and scored[10] == 0
+    for a, b in ((0, T), (5, 23), (10, 11), (40, 60)):
+        for k, level in enumerate((0.5, 0.9)):
+            alone = interval_coverages(truth[a:b], samples[:, a:b], [level], mask[a:b])[0]
+            n = int(scored[a:b].sum())
+            assert (n == 0 and np.isnan(alone)) or int(inside[k, a:b].sum()) / n == alone
+    for k, level in enumerate((0.5, 0.9)):
+        cov, n = coverage_by_frame(truth, samples, level, mask)
+        np.testing.assert_array_equal(n, scored)
+        with np.errstate(invalid="ignore"):
+            np.testing.assert_array_equal(
+                cov, np.where(n > 0, inside[k] / np.maximum(n, 1), np.nan)
+            )
+    with pytest.raises(InvalidSignalError, match="level"):
+        coverage_counts(truth, samples, [1.0], mask)
 
 
 def test_spectrum_of_white_noise_and_log_spectral_distance(rng):

@@ -369,6 +369,9 @@ def _velocity_spectrum(pts: NDArray, mask: NDArray, fps: float, nperseg: int):
     return f, p
 
 
+#: The levels of the ``coverage_50`` and ``coverage_90`` columns.
+COVERAGE_LEVELS = (0.5, 0.9)
+
 #: The audio-visual offset columns, from one offset search per sample.
 _AV_COLUMNS = ("av_offset_frames", "av_offset_ms", "av_peak_corr")
 
@@ -382,10 +385,18 @@ def _score_unit(
     *,
     keep_details: bool = False,
     columns: frozenset[str] | None = None,
+    frames: dict[str, dict[str, NDArray]] | None = None,
 ) -> tuple[list[dict[str, float]], dict[str, list[str]], dict[str, Any]]:
     """The columns of every method on one stretch of test frames: all of :data:`COLUMNS`,
     or those in ``columns`` (with ``samples`` and ``scored_frames``; a column's value does not
-    depend on which others are scored)."""
+    depend on which others are scored).
+
+    The scores that are means over frames of a value each frame has on its own (the energy
+    score, the variogram score, the coverages' integer counts) are returned per frame in
+    ``details["frames"]`` (method -> name -> array over the frames); a stretch of those
+    frames passes them sliced as ``frames`` and takes its means from them instead of scoring
+    again: the same values, so the same means.
+    """
     want = frozenset(COLUMNS) if columns is None else frozenset(columns) | set(COLUMNS[:2])
 
     def need(*cols: str) -> bool:
@@ -411,7 +422,13 @@ def _score_unit(
         k_truth = increment_kurtosis(filled, mask) if T >= 3 else math.nan
     max_lag = max(1, min(round(0.2 * ctx.fps), T // 4))
     rows, undefined = [], {}
-    details: dict[str, Any] = {"freqs": f_ap, "aperture": {}, "velocity": {}, "pit": {}}
+    details: dict[str, Any] = {
+        "freqs": f_ap,
+        "aperture": {},
+        "velocity": {},
+        "pit": {},
+        "frames": {},
+    }
     scored_frames = int(mask.any(axis=1).sum())
     for name, smp in samples.items():
         notes: list[str] = []
@@ -477,8 +494,11 @@ def _score_unit(
             out[c] = math.nan if np.any(np.isnan(arr)) else float(arr.mean())
         if need("rmse_norm"):
             out["rmse_norm"] = out["rmse_px"] / ctx.width
+        mine = frames[name] if frames is not None else {}
+        per_frame = details["frames"][name] = {}
         if need("energy_score"):
-            es = scores.energy_score(filled, smp, mask)
+            es = mine["es"] if "es" in mine else scores.energy_score(filled, smp, mask)
+            per_frame["es"] = es
             out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
         if need("energy_score_motion"):
             es = scores.energy_score(filled_motion, smp_motion, mask)
@@ -486,11 +506,21 @@ def _score_unit(
                 float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
             )
         if need("variogram_score"):
-            vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
+            if "vs" in mine:
+                vs = mine["vs"]
+            else:
+                vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
+            per_frame["vs"] = vs
             out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
         if need("coverage_50", "coverage_90"):
-            out["coverage_50"], out["coverage_90"] = scores.interval_coverages(
-                filled, smp, [0.5, 0.9], mask
+            if "cov_in" in mine:
+                cov_in, cov_n = mine["cov_in"], mine["cov_n"]
+            else:
+                cov_in, cov_n = scores.coverage_counts(filled, smp, COVERAGE_LEVELS, mask)
+            per_frame["cov_in"], per_frame["cov_n"] = cov_in, cov_n
+            n_cov = int(cov_n.sum())
+            out["coverage_50"], out["coverage_90"] = (
+                (int(c) / n_cov if n_cov else math.nan) for c in cov_in.sum(axis=1)
             )
         if need("pit_deviation"):
             if S > 1:
@@ -1005,7 +1035,12 @@ def score_methods(
         else:
             sub = {k: v[:, a:b] for k, v in samples.items()}
             uctx = dataclasses.replace(ctx, env=env[a:b])
-            r, _, _ = _score_unit(tep[a:b], m, sub, None if lm is None else lm[a:b], uctx)
+            sliced = {
+                k: {c: v[..., a:b] for c, v in got.items()} for k, got in details["frames"].items()
+            }
+            r, _, _ = _score_unit(
+                tep[a:b], m, sub, None if lm is None else lm[a:b], uctx, frames=sliced
+            )
         unit_rows += [{"unit": u, "start": a + start, "stop": b + start, **row} for row in r]
     units_df = pd.DataFrame(unit_rows, columns=["unit", "start", "stop", "method", *COLUMNS])
     for frame in (table, units_df):
@@ -1041,7 +1076,7 @@ def score_methods(
         "seed": int(seed),
         "undefined": undefined,
         "landmark_truth_frames": 0 if lm is None else int(np.isfinite(lm).sum()),
-        **_by_frame(truth_filled, mask, samples, int(seed)),
+        **_by_frame(truth_filled, mask, samples, int(seed), details["frames"]),
     }
     spectra = {
         "freqs": details["freqs"],
@@ -1064,7 +1099,13 @@ def score_methods(
 PIT_PARTS = 3
 
 
-def _by_frame(truth: NDArray, mask: NDArray, samples: dict[str, NDArray], seed: int) -> dict:
+def _by_frame(
+    truth: NDArray,
+    mask: NDArray,
+    samples: dict[str, NDArray],
+    seed: int,
+    frames: dict[str, dict[str, NDArray]] | None = None,
+) -> dict:
     """Calibration by frame index of the sampled methods (``S > 1``): the coverage of every
     frame (``meta["coverage_by_frame"]``: ``scored`` coordinates per frame and, per level,
     method -> coverage per frame, null where nothing is scored) and PIT histograms of the
@@ -1075,8 +1116,15 @@ def _by_frame(truth: NDArray, mask: NDArray, samples: dict[str, NDArray], seed: 
     for name, smp in samples.items():
         if smp.shape[0] < 2:
             continue
-        for level in (50, 90):
-            c, n = scores.coverage_by_frame(truth, smp, level / 100, mask)
+        mine = (frames or {}).get(name, {})
+        for k, level in enumerate(round(100 * q) for q in COVERAGE_LEVELS):
+            if "cov_in" in mine:
+                # coverage_by_frame's arithmetic on the counts _score_unit made
+                inside, n = mine["cov_in"][k], mine["cov_n"]
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    c = np.where(n > 0, inside / np.maximum(n, 1), np.nan)
+            else:
+                c, n = scores.coverage_by_frame(truth, smp, level / 100, mask)
             cov[f"coverage_{level}"][name] = c
             cov["scored"] = n
         counts, edges = scores.pit_by_frame(truth, smp, mask, PIT_PARTS, seed=seed)

@@ -44,6 +44,7 @@ from facedyn.evaluate.metrics import _masked_truth, step_mask
 __all__ = [
     "PIT_BINS",
     "coverage_by_frame",
+    "coverage_counts",
     "energy_score",
     "interval_coverage",
     "interval_coverages",
@@ -225,6 +226,37 @@ def interval_coverages(
         inside = (t >= lo) & (t <= hi) & (hi > lo)
         out.append(float(inside[m].mean()))
     return out
+
+
+def coverage_counts(
+    truth: ArrayLike, samples: ArrayLike, levels: ArrayLike, mask: ArrayLike | None = None
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The integer counts behind :func:`interval_coverages` and :func:`coverage_by_frame`,
+    frame by frame, from one sort of the samples.
+
+    Returns
+    -------
+    inside : ndarray of int, shape (n_levels, T)
+        Scored coordinates of frame ``t`` inside their central interval at each level.
+    scored : ndarray of int, shape (T,)
+        Scored coordinates of each frame (``2 x`` scored points).
+
+    The coverage of any set of frames is ``inside[:, frames].sum(1) / scored[frames].sum()``,
+    the same number :func:`interval_coverages` gives for those frames alone (every count is
+    an integer, and each frame's interval depends on that frame's samples only).
+    """
+    lv = [float(x) for x in np.atleast_1d(np.asarray(levels, dtype=np.float64))]
+    for level in lv:
+        if not 0.0 < level < 1.0:
+            raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
+    t, s, m = _inputs(truth, samples, mask)
+    q = [x for level in lv for x in ((1.0 - level) / 2.0, 1.0 - (1.0 - level) / 2.0)]
+    bounds = _weibull_quantiles(s, q)
+    inside = np.empty((len(lv), t.shape[0]), np.int64)
+    for k in range(len(lv)):
+        lo, hi = bounds[2 * k], bounds[2 * k + 1]
+        inside[k] = (((t >= lo) & (t <= hi) & (hi > lo)) & m[:, :, None]).sum(axis=(1, 2))
+    return inside, 2 * m.sum(axis=1).astype(np.int64)
 
 
 def _weibull_quantiles(s: NDArray[np.float64], q: list[float]) -> list[NDArray[np.float64]]:
