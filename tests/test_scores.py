@@ -8,6 +8,7 @@ import pytest
 
 from facedyn.errors import InvalidSignalError
 from facedyn.evaluate.scores import (
+    checked,
     coverage_by_frame,
     coverage_counts,
     energy_score,
@@ -118,6 +119,29 @@ def test_coverage_counts_give_the_coverage_of_any_frames(rng):
             )
     with pytest.raises(InvalidSignalError, match="level"):
         coverage_counts(truth, samples, [1.0], mask)
+
+
+def test_checked_inputs_score_as_the_arrays_and_are_checked_once(rng):
+    T, l, S = 30, 5, 8
+    truth = rng.standard_normal((T, l, 2))
+    truth[3, 1] = np.nan  # unscored, so it may be NaN
+    mask = np.ones((T, l), bool)
+    mask[3, 1] = False
+    samples = rng.standard_normal((S, T, l, 2))
+    chk = checked(truth, samples, mask)
+    assert chk.truth[3, 1].tolist() == [0.0, 0.0] and chk.samples.dtype == np.float64
+    np.testing.assert_array_equal(energy_score(chk, None), energy_score(truth, samples, mask))
+    np.testing.assert_array_equal(
+        variogram_score(chk, None, points=[0, 2]), variogram_score(truth, samples, mask, [0, 2])
+    )
+    np.testing.assert_array_equal(
+        pit_values(chk, None, seed=4), pit_values(truth, samples, mask, 4)
+    )
+    assert velocity_wasserstein(chk, None) == velocity_wasserstein(truth, samples, mask)
+    bad = samples.copy()
+    bad[1, 2, 0, 1] = np.inf
+    with pytest.raises(InvalidSignalError, match=r"samples .* contains NaN/Inf"):
+        checked(truth, bad, mask)
 
 
 def test_spectrum_of_white_noise_and_log_spectral_distance(rng):

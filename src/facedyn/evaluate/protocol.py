@@ -395,7 +395,8 @@ def _score_unit(
     score, the variogram score, the coverages' integer counts) are returned per frame in
     ``details["frames"]`` (method -> name -> array over the frames); a stretch of those
     frames passes them sliced as ``frames`` and takes its means from them instead of scoring
-    again: the same values, so the same means.
+    again: the same values, so the same means. The PIT values of each sampled method are in
+    ``details["pit_values"]`` (the draws :func:`_by_frame` makes again with the same seed).
     """
     want = frozenset(COLUMNS) if columns is None else frozenset(columns) | set(COLUMNS[:2])
 
@@ -428,13 +429,15 @@ def _score_unit(
         "velocity": {},
         "pit": {},
         "frames": {},
+        "pit_values": {},
     }
     scored_frames = int(mask.any(axis=1).sum())
     for name, smp in samples.items():
         notes: list[str] = []
         S = smp.shape[0]
         per: dict[str, list[float]] = {}
-        smp = scores._inputs(filled, smp, mask)[1]  # checked once; the kernels trust it
+        chk = scores.checked(filled, smp, mask)  # checked once; the kernels trust it
+        smp = chk.samples
         smp_motion = remove_time_mean(smp, mask) if motion else None
         # the metrics of each sample, all samples at once
         if need("rmse_px", "rmse_norm"):
@@ -497,11 +500,13 @@ def _score_unit(
         mine = frames[name] if frames is not None else {}
         per_frame = details["frames"][name] = {}
         if need("energy_score"):
-            es = mine["es"] if "es" in mine else scores.energy_score(filled, smp, mask)
+            es = mine["es"] if "es" in mine else scores.energy_score(chk, None)
             per_frame["es"] = es
             out["energy_score"] = float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
         if need("energy_score_motion"):
-            es = scores.energy_score(filled_motion, smp_motion, mask)
+            # the truth's unscored samples 0, as the check would make them
+            truth_motion = np.where(mask[:, :, None], filled_motion, 0.0)
+            es = scores.energy_score(scores.Checked(truth_motion, smp_motion, mask), None)
             out["energy_score_motion"] = (
                 float(np.nanmean(es)) if np.isfinite(es).any() else math.nan
             )
@@ -509,14 +514,14 @@ def _score_unit(
             if "vs" in mine:
                 vs = mine["vs"]
             else:
-                vs = scores.variogram_score(filled, smp, mask, points=ctx.vs_idx)
+                vs = scores.variogram_score(chk, None, points=ctx.vs_idx)
             per_frame["vs"] = vs
             out["variogram_score"] = float(np.nanmean(vs)) if np.isfinite(vs).any() else math.nan
         if need("coverage_50", "coverage_90"):
             if "cov_in" in mine:
                 cov_in, cov_n = mine["cov_in"], mine["cov_n"]
             else:
-                cov_in, cov_n = scores.coverage_counts(filled, smp, COVERAGE_LEVELS, mask)
+                cov_in, cov_n = scores.coverage_counts(chk, None, COVERAGE_LEVELS)
             per_frame["cov_in"], per_frame["cov_n"] = cov_in, cov_n
             n_cov = int(cov_n.sum())
             out["coverage_50"], out["coverage_90"] = (
@@ -524,7 +529,8 @@ def _score_unit(
             )
         if need("pit_deviation"):
             if S > 1:
-                counts = scores.pit_histogram(scores.pit_values(filled, smp, mask, seed=ctx.seed))
+                pit = details["pit_values"][name] = scores.pit_values(chk, None, seed=ctx.seed)
+                counts = scores.pit_histogram(pit)
                 out["pit_deviation"] = scores.pit_deviation(counts)
                 details["pit"][name] = counts
             else:
@@ -538,7 +544,7 @@ def _score_unit(
             _, psd_v = _velocity_spectrum(smp, mask, ctx.fps, nperseg)
             out["lsd_velocity_db"] = scores.log_spectral_distance(psd_v_truth, psd_v)
         if need("w1_velocity_px"):
-            out["w1_velocity_px"] = scores.velocity_wasserstein(filled, smp, mask)
+            out["w1_velocity_px"] = scores.velocity_wasserstein(chk, None)
         if need("kurtosis_gap"):
             out["kurtosis_gap"] = abs(out["increment_kurtosis"] - k_truth)
         if need("diversity_px"):
@@ -1076,7 +1082,9 @@ def score_methods(
         "seed": int(seed),
         "undefined": undefined,
         "landmark_truth_frames": 0 if lm is None else int(np.isfinite(lm).sum()),
-        **_by_frame(truth_filled, mask, samples, int(seed), details["frames"]),
+        **_by_frame(
+            truth_filled, mask, samples, int(seed), details["frames"], details["pit_values"]
+        ),
     }
     spectra = {
         "freqs": details["freqs"],
@@ -1105,6 +1113,7 @@ def _by_frame(
     samples: dict[str, NDArray],
     seed: int,
     frames: dict[str, dict[str, NDArray]] | None = None,
+    pit_values: dict[str, NDArray] | None = None,
 ) -> dict:
     """Calibration by frame index of the sampled methods (``S > 1``): the coverage of every
     frame (``meta["coverage_by_frame"]``: ``scored`` coordinates per frame and, per level,
@@ -1127,7 +1136,10 @@ def _by_frame(
                 c, n = scores.coverage_by_frame(truth, smp, level / 100, mask)
             cov[f"coverage_{level}"][name] = c
             cov["scored"] = n
-        counts, edges = scores.pit_by_frame(truth, smp, mask, PIT_PARTS, seed=seed)
+        if pit_values and name in pit_values:  # pit_by_frame's draws (the same seed)
+            counts, edges = scores.pit_parts(pit_values[name], mask, PIT_PARTS)
+        else:
+            counts, edges = scores.pit_by_frame(truth, smp, mask, PIT_PARTS, seed=seed)
         pit["counts"][name] = counts
         pit["edges"] = edges
     return {"coverage_by_frame": cov, "pit_by_frame": pit}

@@ -32,6 +32,7 @@ for speech processing", IEEE TASSP 24(5), 1976 (log-spectral distance).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,6 +44,8 @@ from facedyn.evaluate.metrics import _masked_truth, step_mask
 
 __all__ = [
     "PIT_BINS",
+    "Checked",
+    "checked",
     "coverage_by_frame",
     "coverage_counts",
     "energy_score",
@@ -52,6 +55,7 @@ __all__ = [
     "pit_by_frame",
     "pit_deviation",
     "pit_histogram",
+    "pit_parts",
     "pit_values",
     "runs",
     "spectrum",
@@ -65,9 +69,27 @@ __all__ = [
 PIT_BINS = 10
 
 
+class Checked(NamedTuple):
+    """The truth (its unscored samples 0), the samples (S, T, l, 2) float64 and finite, and
+    the bool mask (T, l), as every function here checks them. Given as ``truth`` (with
+    ``samples`` and ``mask`` None), a function takes them as they are: a caller that scores
+    the same arrays many times checks them once (:func:`checked`)."""
+
+    truth: NDArray[np.float64]
+    samples: NDArray[np.float64]
+    mask: NDArray[np.bool_]
+
+
+def checked(truth: ArrayLike, samples: ArrayLike, mask: ArrayLike | None = None) -> Checked:
+    """The inputs of the scores, checked once (:class:`Checked`)."""
+    return Checked(*_inputs(truth, samples, mask))
+
+
 def _inputs(
-    truth: ArrayLike, samples: ArrayLike, mask: ArrayLike | None
+    truth: ArrayLike | Checked, samples: ArrayLike | None, mask: ArrayLike | None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    if isinstance(truth, Checked):
+        return truth.truth, truth.samples, truth.mask
     t, m = _masked_truth(truth, mask)
     s = np.asarray(samples, dtype=np.float64)
     if s.ndim == 3:
@@ -347,11 +369,17 @@ def pit_by_frame(
     edges : ndarray of int, shape (parts + 1,)
         Frame ``[edges[k], edges[k + 1])`` make part ``k``.
     """
-    t, _s, m = _inputs(truth, samples, mask)
-    T = t.shape[0]
     parts = int_in_range(parts, "parts", 1)
+    chk = checked(truth, samples, mask)
+    return pit_parts(pit_values(chk, None, seed=seed), chk.mask, parts, bins)
+
+
+def pit_parts(
+    v: NDArray[np.float64], m: NDArray[np.bool_], parts: int, bins: int = PIT_BINS
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`pit_by_frame` from the values :func:`pit_values` gave for the mask ``m``."""
+    T = m.shape[0]
     edges = np.round(np.linspace(0, T, parts + 1)).astype(np.int64)
-    v = pit_values(truth, samples, mask, seed=seed)
     w = np.repeat(m[:, :, None], 2, axis=2)
     frame = np.nonzero(w)[0]  # the frame of each value, in the order of pit_values
     part = np.clip(np.searchsorted(edges, frame, side="right") - 1, 0, int(parts) - 1)
