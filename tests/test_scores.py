@@ -105,6 +105,11 @@ def test_coverage_counts_give_the_coverage_of_any_frames(rng):
     mask[10] = False  # a frame with nothing scored
     inside, scored = coverage_counts(truth, samples, [0.5, 0.9], mask)
     assert inside.shape == (2, T) and scored.dtype == np.int64 and scored[10] == 0
+    for k, level in enumerate((0.5, 0.9)):  # numpy's Weibull quantiles, counted by hand
+        lo, hi = np.quantile(samples, [(1 - level) / 2, (1 + level) / 2], axis=0, method="weibull")
+        hit = (truth >= lo) & (truth <= hi) & (hi > lo) & mask[:, :, None]
+        np.testing.assert_array_equal(inside[k], hit.sum(axis=(1, 2)))
+    np.testing.assert_array_equal(scored, 2 * mask.sum(axis=1))
     for a, b in ((0, T), (5, 23), (10, 11), (40, 60)):
         for k, level in enumerate((0.5, 0.9)):
             alone = interval_coverages(truth[a:b], samples[:, a:b], [level], mask[a:b])[0]

@@ -523,10 +523,7 @@ def _score_unit(
             else:
                 cov_in, cov_n = scores.coverage_counts(chk, None, COVERAGE_LEVELS)
             per_frame["cov_in"], per_frame["cov_n"] = cov_in, cov_n
-            n_cov = int(cov_n.sum())
-            out["coverage_50"], out["coverage_90"] = (
-                (int(c) / n_cov if n_cov else math.nan) for c in cov_in.sum(axis=1)
-            )
+            out["coverage_50"], out["coverage_90"] = scores.pooled_coverage(cov_in, cov_n)
         if need("pit_deviation"):
             if S > 1:
                 pit = details["pit_values"][name] = scores.pit_values(chk, None, seed=ctx.seed)
@@ -1082,9 +1079,7 @@ def score_methods(
         "seed": int(seed),
         "undefined": undefined,
         "landmark_truth_frames": 0 if lm is None else int(np.isfinite(lm).sum()),
-        **_by_frame(
-            truth_filled, mask, samples, int(seed), details["frames"], details["pit_values"]
-        ),
+        **_by_frame(mask, samples, details["frames"], details["pit_values"]),
     }
     spectra = {
         "freqs": details["freqs"],
@@ -1108,38 +1103,29 @@ PIT_PARTS = 3
 
 
 def _by_frame(
-    truth: NDArray,
     mask: NDArray,
     samples: dict[str, NDArray],
-    seed: int,
-    frames: dict[str, dict[str, NDArray]] | None = None,
-    pit_values: dict[str, NDArray] | None = None,
+    frames: dict[str, dict[str, NDArray]],
+    pit_values: dict[str, NDArray],
 ) -> dict:
     """Calibration by frame index of the sampled methods (``S > 1``): the coverage of every
     frame (``meta["coverage_by_frame"]``: ``scored`` coordinates per frame and, per level,
     method -> coverage per frame, null where nothing is scored) and PIT histograms of the
     thirds of the frames (``meta["pit_by_frame"]``: ``edges`` and method -> counts of
-    shape (PIT_PARTS, PIT_BINS), which add up to the overall histogram)."""
+    shape (PIT_PARTS, PIT_BINS), which add up to the overall histogram). From the coverage
+    counts (``frames``) and PIT values that :func:`_score_unit` made for the whole part: what
+    :func:`~facedyn.evaluate.scores.coverage_by_frame` and
+    :func:`~facedyn.evaluate.scores.pit_by_frame` (the same seed) give."""
     cov: dict[str, Any] = {"scored": None, "coverage_50": {}, "coverage_90": {}}
     pit: dict[str, Any] = {"edges": None, "counts": {}}
     for name, smp in samples.items():
         if smp.shape[0] < 2:
             continue
-        mine = (frames or {}).get(name, {})
+        inside, n = frames[name]["cov_in"], frames[name]["cov_n"]
         for k, level in enumerate(round(100 * q) for q in COVERAGE_LEVELS):
-            if "cov_in" in mine:
-                # coverage_by_frame's arithmetic on the counts _score_unit made
-                inside, n = mine["cov_in"][k], mine["cov_n"]
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    c = np.where(n > 0, inside / np.maximum(n, 1), np.nan)
-            else:
-                c, n = scores.coverage_by_frame(truth, smp, level / 100, mask)
-            cov[f"coverage_{level}"][name] = c
+            cov[f"coverage_{level}"][name] = scores.frame_coverage(inside[k], n)
             cov["scored"] = n
-        if pit_values and name in pit_values:  # pit_by_frame's draws (the same seed)
-            counts, edges = scores.pit_parts(pit_values[name], mask, PIT_PARTS)
-        else:
-            counts, edges = scores.pit_by_frame(truth, smp, mask, PIT_PARTS, seed=seed)
+        counts, edges = scores.pit_parts(pit_values[name], mask, PIT_PARTS)
         pit["counts"][name] = counts
         pit["edges"] = edges
     return {"coverage_by_frame": cov, "pit_by_frame": pit}

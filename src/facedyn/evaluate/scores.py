@@ -49,6 +49,7 @@ __all__ = [
     "coverage_by_frame",
     "coverage_counts",
     "energy_score",
+    "frame_coverage",
     "interval_coverage",
     "interval_coverages",
     "log_spectral_distance",
@@ -57,6 +58,7 @@ __all__ = [
     "pit_histogram",
     "pit_parts",
     "pit_values",
+    "pooled_coverage",
     "runs",
     "spectrum",
     "variogram_score",
@@ -232,22 +234,24 @@ def interval_coverage(
 def interval_coverages(
     truth: ArrayLike, samples: ArrayLike, levels: ArrayLike, mask: ArrayLike | None = None
 ) -> list[float]:
-    """:func:`interval_coverage` at several levels, from one pass over the samples."""
-    lv = [float(x) for x in np.atleast_1d(np.asarray(levels, dtype=np.float64))]
-    for level in lv:
-        if not 0.0 < level < 1.0:
-            raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
-    t, s, m = _inputs(truth, samples, mask)
-    if not m.any():
-        return [math.nan] * len(lv)
-    q = [x for level in lv for x in ((1.0 - level) / 2.0, 1.0 - (1.0 - level) / 2.0)]
-    bounds = _weibull_quantiles(s, q)
-    out = []
-    for k in range(len(lv)):
-        lo, hi = bounds[2 * k], bounds[2 * k + 1]
-        inside = (t >= lo) & (t <= hi) & (hi > lo)
-        out.append(float(inside[m].mean()))
-    return out
+    """:func:`interval_coverage` at several levels, from one pass over the samples (the
+    counts of :func:`coverage_counts`, pooled over the frames)."""
+    inside, scored = coverage_counts(truth, samples, levels, mask)
+    return pooled_coverage(inside, scored)
+
+
+def pooled_coverage(inside: NDArray[np.int64], scored: NDArray[np.int64]) -> list[float]:
+    """The coverage at each level of the frames of :func:`coverage_counts`' ``inside`` and
+    ``scored`` (or of a slice of them): all their scored coordinates pooled; NaN for none."""
+    n = int(scored.sum())
+    return [int(c) / n if n else math.nan for c in inside.sum(axis=1)]
+
+
+def frame_coverage(inside: NDArray[np.int64], scored: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The coverage of each frame from one level's row of :func:`coverage_counts`' ``inside``
+    and ``scored``; NaN for a frame without a scored sample."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(scored > 0, inside / np.maximum(scored, 1), np.nan)
 
 
 def coverage_counts(
@@ -330,16 +334,8 @@ def coverage_by_frame(
     A sampler that is calibrated on average can still be too sure early in a clip (it knows
     nothing of the clip's own mean shape and state yet) and too loose later; this shows it.
     """
-    if not 0.0 < float(level) < 1.0:
-        raise InvalidSignalError(f"level must be in (0, 1), got {level!r}.")
-    t, s, m = _inputs(truth, samples, mask)
-    a = (1.0 - float(level)) / 2.0
-    lo, hi = _weibull_quantiles(s, [a, 1.0 - a])
-    inside = ((t >= lo) & (t <= hi) & (hi > lo)) & m[:, :, None]
-    n = 2 * m.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cov = np.where(n > 0, inside.sum(axis=(1, 2)) / np.maximum(n, 1), np.nan)
-    return cov, n.astype(np.int64)
+    inside, scored = coverage_counts(truth, samples, [level], mask)
+    return frame_coverage(inside[0], scored), scored
 
 
 def pit_by_frame(
