@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,6 @@ def run_logged(log: PathLike, fn, *args: Any, **kwargs: Any) -> Any:
     Progress bars stay silent there (not a terminal); each logs one summary line instead.
     """
     import contextlib
-    import sys
     import traceback
 
     from facedyn._progress import configure_logging
@@ -74,8 +74,6 @@ def resources_line() -> str:
     me = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
-    import sys
-
     per_mb = 1024.0 * (1024.0 if sys.platform == "darwin" else 1.0)  # bytes on macOS, else KiB
     own = _peak_rss_kib()
     own_mb = own / 1024 if own is not None else me.ru_maxrss / per_mb
