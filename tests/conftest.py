@@ -128,27 +128,65 @@ SHARED_RUNS = {
     "test_claims.py": "split",
     "test_truth.py": "split",
 }
-#: The longest groups first, so that the workers end together (measured with --durations).
-FIRST = ("two_datasets", "tiny_run", "test_readme.py", "test_slurm_harness.py")
+#: The groups that run whole workflows (Snakemake runs of the tiny and two-dataset configs, the
+#: README's commands on a fresh clone with ``make demo``, the SLURM harness). Under ``make test``
+#: they are one group: they run one after the other, first, on one worker at the normal
+#: priority, and the tests of the other workers run at a lower one (:data:`LIGHT_NICE`) and
+#: take the CPU the whole runs leave. Three whole runs side by side on two cores each took
+#: two thirds of a core and 60-150 s of wall time; one at a time, each has the machine.
+WHOLE_RUNS = ("test_readme.py", "tiny_run", "two_datasets", "test_slurm_harness.py")
+#: The files with the costliest tests of the other workers (10-25 CPU s each): last, so that
+#: they run once the whole runs have ended and the lower priority costs them little.
+LAST = (
+    "test_tracking.py",
+    "test_sysid.py",
+    "test_hazards.py",
+    "test_robustness.py",
+    "test_landmarks.py",
+)
+#: The niceness of the tests outside :data:`WHOLE_RUNS` under ``pytest -n`` (Linux's scheduler
+#: gives a process of niceness 10 about a tenth of the CPU of one at 0 when both want it).
+LIGHT_NICE = 10
+
+
+def _group(item) -> str:
+    """The xdist group of a test: its file, the shared run its file belongs to, or the whole
+    runs' one group."""
+    group = SHARED_RUNS.get(item.path.name, item.path.name)
+    return "whole_runs" if group in WHOLE_RUNS else group
 
 
 def pytest_itemcollected(item):
     """Under pytest-xdist's ``--dist loadgroup`` (``make test``), every test file is one group
-    (its module-scoped fixtures are computed once) and the files of a shared workflow run are
-    one group. Marked here, as each test is collected: before any collection_modifyitems hook
-    (xdist's reads the groups there)."""
+    (its module-scoped fixtures are computed once), the files of a shared workflow run are
+    one group, and the whole runs are one group. Marked here, as each test is collected:
+    before any collection_modifyitems hook (xdist's reads the groups there)."""
     if item.config.pluginmanager.hasplugin("xdist"):
-        name = item.path.name
-        item.add_marker(pytest.mark.xdist_group(SHARED_RUNS.get(name, name)))
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
 
 
 def pytest_collection_modifyitems(config, items):
-    """The longest groups first, so that the workers end together (``--no-loadscope-reorder``
-    keeps this order); the controller takes the order the workers collected."""
+    """The whole runs first, the files of :data:`LAST` last (``--no-loadscope-reorder`` keeps
+    this order, and xdist hands the first group to the first worker); the controller takes
+    the order the workers collected."""
     if getattr(config.option, "numprocesses", None) or hasattr(config, "workerinput"):
 
         def rank(item):
             group = SHARED_RUNS.get(item.path.name, item.path.name)
-            return FIRST.index(group) if group in FIRST else len(FIRST)
+            if group in WHOLE_RUNS:
+                return WHOLE_RUNS.index(group)
+            return len(WHOLE_RUNS) + 1 + (item.path.name in LAST)
 
         items.sort(key=rank)  # stable: the order inside a group is kept
+
+
+def pytest_runtest_setup(item):
+    """On a pytest-xdist worker, a test outside the whole runs lowers the worker's priority to
+    :data:`LIGHT_NICE` (for good: the whole runs are handed out first, so a worker that has
+    run a lighter test runs no whole run after it)."""
+    if hasattr(item.config, "workerinput") and _group(item) != "whole_runs":
+        try:
+            if os.getpriority(os.PRIO_PROCESS, 0) < LIGHT_NICE:
+                os.setpriority(os.PRIO_PROCESS, 0, LIGHT_NICE)
+        except (AttributeError, OSError):  # not on Linux or macOS
+            pass

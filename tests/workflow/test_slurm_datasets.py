@@ -7,7 +7,11 @@ sweep and the summary across datasets with ``--cores 2``. The same config then r
 another folder through ``snakemake-executor-plugin-slurm`` on a one-node SLURM that the test
 brings up (tests/workflow/slurm_harness.py): every job but the small localrules (the
 training lists, tables, figures and summaries of common.smk's ``localrules:``) is one sbatch
-job (the demo clips, tracking, fits, sweeps, evaluations), the datasets' jobs side by side.
+job (tracking, fits, sweeps, evaluations), the datasets' jobs side by side. Both runs start
+from the same clips: spk_b's is given, and spk_a's demo clip is the one the local run made
+(copied in with its times, so the cluster's chain starts at tracking; the demo clip's job
+was 9 of the run's 51 s on the one-node cluster, and what it makes is an input here like any
+user's recording).
 Skips with the harness's reason where SLURM cannot come up (not root, no apt-get).
 """
 
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -70,6 +75,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     local, _, local_s = two_dataset_run
     work = tmp_path / "slurm"
     config = write_two_dataset_config(work, second_clip)
+    shutil.copytree(local / "data" / "demo", work / "data" / "demo")  # spk_a's clip, as made
     n_jobs = planned_jobs(work, config, env_with_venv(dict(os.environ)))
 
     cluster = LocalSlurm(tmp_path / "cluster", timeout_s=60)
@@ -100,6 +106,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     rules = {part for p in slurm_logs for part in p.relative_to(root).parts if part[:5] == "rule_"}
     assert {"rule_fit", "rule_sweep_spk_a_0"} <= rules  # sbatch jobs, not localrules
     assert any(r.startswith("rule_track_") for r in rules), rules
+    assert "rule_demo_clip" not in rules  # the local run's clip was taken as it is
     assert not cluster.remaining_pids()
 
     # identical per-dataset results and one summary: every array, table and figure
