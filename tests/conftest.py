@@ -129,12 +129,16 @@ SHARED_RUNS = {
     "test_truth.py": "split",
 }
 #: The groups that run whole workflows (Snakemake runs of the tiny and two-dataset configs, the
-#: README's commands on a fresh clone with ``make demo``, the SLURM harness). Under ``make test``
-#: they are one group: they run one after the other, first, on one worker at the normal
-#: priority, and the tests of the other workers run at a lower one (:data:`LIGHT_NICE`) and
-#: take the CPU the whole runs leave. Three whole runs side by side on two cores each took
-#: two thirds of a core and 60-150 s of wall time; one at a time, each has the machine.
-WHOLE_RUNS = ("test_readme.py", "tiny_run", "two_datasets", "test_slurm_harness.py")
+#: README's commands on a fresh clone with ``make demo``, the SLURM harness), in two lanes.
+#: Under ``make test`` each lane is one xdist group: its runs go one after the other, first,
+#: on one worker at the normal priority, and the tests of the other workers run at a lower
+#: one (:data:`LIGHT_NICE`) and take the CPU the whole runs leave. With fewer than 4 cores the
+#: two lanes are one. Three whole runs side by side on two cores each had two thirds of a
+#: core: ``make demo`` read 149-187 s of wall time; one at a time, it has the machine.
+WHOLE_RUN_LANES = (("test_readme.py", "test_slurm_harness.py"), ("tiny_run", "two_datasets"))
+WHOLE_RUNS = tuple(g for lane in WHOLE_RUN_LANES for g in lane)
+#: Their order in the queue: the lanes' first groups first (xdist hands one to each worker).
+_WHOLE_RUN_ORDER = tuple(g for firsts in zip(*WHOLE_RUN_LANES, strict=True) for g in firsts)
 #: The files with the costliest tests of the other workers (10-25 CPU s each): last, so that
 #: they run once the whole runs have ended and the lower priority costs them little.
 LAST = (
@@ -143,24 +147,35 @@ LAST = (
     "test_hazards.py",
     "test_robustness.py",
     "test_landmarks.py",
+    "test_batches.py",
 )
 #: The niceness of the tests outside :data:`WHOLE_RUNS` under ``pytest -n`` (Linux's scheduler
 #: gives a process of niceness 10 about a tenth of the CPU of one at 0 when both want it).
 LIGHT_NICE = 10
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS
+        return os.cpu_count() or 1
+
+
 def _group(item) -> str:
-    """The xdist group of a test: its file, the shared run its file belongs to, or the whole
-    runs' one group."""
+    """The xdist group of a test: its file, the shared run its file belongs to, or its lane of
+    the whole runs (``whole_runs_0`` ...)."""
     group = SHARED_RUNS.get(item.path.name, item.path.name)
-    return "whole_runs" if group in WHOLE_RUNS else group
+    for i, lane in enumerate(WHOLE_RUN_LANES):
+        if group in lane:
+            return f"whole_runs_{i if _cores() >= 4 else 0}"
+    return group
 
 
 def pytest_itemcollected(item):
     """Under pytest-xdist's ``--dist loadgroup`` (``make test``), every test file is one group
     (its module-scoped fixtures are computed once), the files of a shared workflow run are
-    one group, and the whole runs are one group. Marked here, as each test is collected:
-    before any collection_modifyitems hook (xdist's reads the groups there)."""
+    one group, and each lane of the whole runs is one group. Marked here, as each test is
+    collected: before any collection_modifyitems hook (xdist's reads the groups there)."""
     if item.config.pluginmanager.hasplugin("xdist"):
         item.add_marker(pytest.mark.xdist_group(_group(item)))
 
@@ -174,7 +189,7 @@ def pytest_collection_modifyitems(config, items):
         def rank(item):
             group = SHARED_RUNS.get(item.path.name, item.path.name)
             if group in WHOLE_RUNS:
-                return WHOLE_RUNS.index(group)
+                return _WHOLE_RUN_ORDER.index(group)
             return len(WHOLE_RUNS) + 1 + (item.path.name in LAST)
 
         items.sort(key=rank)  # stable: the order inside a group is kept
@@ -183,8 +198,10 @@ def pytest_collection_modifyitems(config, items):
 def pytest_runtest_setup(item):
     """On a pytest-xdist worker, a test outside the whole runs lowers the worker's priority to
     :data:`LIGHT_NICE` (for good: the whole runs are handed out first, so a worker that has
-    run a lighter test runs no whole run after it)."""
-    if hasattr(item.config, "workerinput") and _group(item) != "whole_runs":
+    run a lighter test runs no whole run after it). Whole runs that run in sessions of their
+    own (the SLURM test cluster's jobs) lower the session's priority themselves
+    (tests/workflow/slurm_harness.py)."""
+    if hasattr(item.config, "workerinput") and not _group(item).startswith("whole_runs_"):
         try:
             if os.getpriority(os.PRIO_PROCESS, 0) < LIGHT_NICE:
                 os.setpriority(os.PRIO_PROCESS, 0, LIGHT_NICE)

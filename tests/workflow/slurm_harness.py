@@ -311,6 +311,29 @@ PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 """
 
 
+#: The niceness of the caller's session while a :class:`LocalSlurm` is up. slurmstepd starts
+#: every job in a session of its own, and Linux's autogroup scheduler (on where
+#: /proc/sys/kernel/sched_autogroup_enabled is 1) shares the CPU between sessions before the
+#: niceness of their processes counts: on 2 cores, with the other pytest workers busy (at
+#: niceness 10, tests/conftest.py), the two-dataset run's jobs took about 10 s each instead of
+#: 7. Lowering the caller's session for the cluster's lifetime gives its jobs the CPU first,
+#: as the whole runs of the pytest session have it.
+JOBS_FIRST_NICE = 10
+
+
+def _autogroup_nice(nice: int) -> int | None:
+    """Set the niceness of this process's autogroup (its session) to ``nice``; return the one
+    it had, or None where there is none to set (no autogroups, not Linux, not allowed)."""
+    path = Path("/proc/self/autogroup")
+    try:
+        old = int(path.read_text().split()[-1])
+        if old != nice:
+            path.write_text(f"{nice}\n")
+    except (OSError, ValueError, IndexError):
+        return None
+    return old
+
+
 class LocalSlurm:
     """A single-node SLURM cluster living in ``workdir``, as a context manager.
 
@@ -342,6 +365,7 @@ class LocalSlurm:
     """
 
     def __init__(self, workdir: Path, timeout_s: float = 60) -> None:
+        self._yielded: int | None = None
         self.workdir = Path(workdir)
         self.timeout_s = float(timeout_s)
         self.env: dict[str, str] = {}
@@ -371,6 +395,7 @@ class LocalSlurm:
         except BaseException:
             self._stop()
             raise
+        self._yielded = _autogroup_nice(JOBS_FIRST_NICE)
         return self
 
     def _start(self) -> None:
@@ -528,6 +553,9 @@ class LocalSlurm:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        if self._yielded is not None:
+            _autogroup_nice(self._yielded)
+            self._yielded = None
         problems = self._stop()
         if problems and exc is None:
             raise SlurmHarnessError(

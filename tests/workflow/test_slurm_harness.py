@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import yaml
 from slurm_harness import (
+    JOBS_FIRST_NICE,
     LocalSlurm,
     SlurmHarnessError,
     SnakemakeTimeoutError,
@@ -311,6 +312,8 @@ def test_exit_cancels_running_jobs_and_stops_daemons(tmp_path: Path) -> None:
     if reason is not None:
         pytest.skip(reason)
     pid_file = tmp_path / "job.pid"
+    autogroup = Path("/proc/self/autogroup")
+    nice_before = autogroup.read_text().split()[-1] if autogroup.is_file() else None
     cluster = LocalSlurm(tmp_path / "cluster", timeout_s=60)
     with cluster:
         res = subprocess.run(
@@ -328,6 +331,13 @@ def test_exit_cancels_running_jobs_and_stops_daemons(tmp_path: Path) -> None:
         assert cluster.active_job_ids() == [job_id]
         job_pid = int(pid_file.read_text())
         assert is_running(job_pid)
+        # the job runs in a session of its own (slurmstepd's): the scheduler's autogroups
+        # weigh it against this whole session, which yields to it while the cluster is up
+        assert os.getsid(job_pid) != os.getsid(0)
+        if nice_before is not None:
+            assert autogroup.read_text().split()[-1] == str(JOBS_FIRST_NICE)
     assert not is_running(job_pid), "the running job survived LocalSlurm.__exit__"
+    if nice_before is not None:
+        assert autogroup.read_text().split()[-1] == nice_before  # as it was
     assert not [name for name, pid in cluster.pids.items() if is_running(pid)]
     assert not cluster.remaining_pids()
