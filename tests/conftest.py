@@ -135,10 +135,10 @@ SHARED_RUNS = {
 #: one (:data:`LIGHT_NICE`) and take the CPU the whole runs leave. With fewer than 4 cores the
 #: two lanes are one. Three whole runs side by side on two cores each had two thirds of a
 #: core: ``make demo`` read 149-187 s of wall time; one at a time, it has the machine.
-WHOLE_RUN_LANES = (("test_readme.py", "test_slurm_harness.py"), ("tiny_run", "two_datasets"))
+#: The two SLURM groups share a lane: one test cluster at a time (each lowers the session's
+#: priority while it is up, and restores it when it stops).
+WHOLE_RUN_LANES = (("test_readme.py", "tiny_run"), ("two_datasets", "test_slurm_harness.py"))
 WHOLE_RUNS = tuple(g for lane in WHOLE_RUN_LANES for g in lane)
-#: Their order in the queue: the lanes' first groups first (xdist hands one to each worker).
-_WHOLE_RUN_ORDER = tuple(g for firsts in zip(*WHOLE_RUN_LANES, strict=True) for g in firsts)
 #: The files with the costliest tests of the other workers (10-25 CPU s each): last, so that
 #: they run once the whole runs have ended and the lower priority costs them little.
 LAST = (
@@ -159,6 +159,14 @@ def _cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # macOS
         return os.cpu_count() or 1
+
+
+def _whole_run_order() -> tuple[str, ...]:
+    """The whole runs' order in the queue: lane by lane in one lane, else the lanes' first
+    groups first (xdist hands one group to each worker as it starts)."""
+    if _cores() < 4:
+        return WHOLE_RUNS
+    return tuple(g for firsts in zip(*WHOLE_RUN_LANES, strict=True) for g in firsts)
 
 
 def _group(item) -> str:
@@ -185,11 +193,12 @@ def pytest_collection_modifyitems(config, items):
     this order, and xdist hands the first group to the first worker); the controller takes
     the order the workers collected."""
     if getattr(config.option, "numprocesses", None) or hasattr(config, "workerinput"):
+        order = _whole_run_order()
 
         def rank(item):
             group = SHARED_RUNS.get(item.path.name, item.path.name)
             if group in WHOLE_RUNS:
-                return _WHOLE_RUN_ORDER.index(group)
+                return order.index(group)
             return len(WHOLE_RUNS) + 1 + (item.path.name in LAST)
 
         items.sort(key=rank)  # stable: the order inside a group is kept
