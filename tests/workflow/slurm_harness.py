@@ -312,7 +312,7 @@ PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 
 
 #: The niceness of the caller's session while a :class:`LocalSlurm` is up. slurmstepd starts
-#: every job in a session of its own, and Linux's autogroup scheduler (on where
+#: every job in a session of its own, and Linux's autogroup scheduler (where
 #: /proc/sys/kernel/sched_autogroup_enabled is 1) shares the CPU between sessions before the
 #: niceness of their processes counts: on 2 cores, with the other pytest workers busy (at
 #: niceness 10, tests/conftest.py), the two-dataset run's jobs took about 10 s each instead of

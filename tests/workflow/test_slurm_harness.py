@@ -334,7 +334,7 @@ def test_exit_cancels_running_jobs_and_stops_daemons(tmp_path: Path) -> None:
         # the job runs in a session of its own (slurmstepd's): the scheduler's autogroups
         # weigh it against this whole session, which yields to it while the cluster is up
         assert os.getsid(job_pid) != os.getsid(0)
-        if nice_before is not None:
+        if cluster._yielded is not None:  # it had an autogroup to lower (Linux)
             assert autogroup.read_text().split()[-1] == str(JOBS_FIRST_NICE)
     assert not is_running(job_pid), "the running job survived LocalSlurm.__exit__"
     if nice_before is not None:
