@@ -161,21 +161,19 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _whole_run_order() -> tuple[str, ...]:
-    """The whole runs' order in the queue: lane by lane in one lane, else the lanes' first
-    groups first (xdist hands one group to each worker as it starts)."""
-    if _cores() < 4:
-        return WHOLE_RUNS
-    return tuple(g for firsts in zip(*WHOLE_RUN_LANES, strict=True) for g in firsts)
+def _lanes() -> tuple[tuple[str, ...], ...]:
+    """The lanes of the whole runs on this machine: :data:`WHOLE_RUN_LANES`, or all in one
+    with fewer than 4 cores."""
+    return WHOLE_RUN_LANES if _cores() >= 4 else (WHOLE_RUNS,)
 
 
 def _group(item) -> str:
     """The xdist group of a test: its file, the shared run its file belongs to, or its lane of
     the whole runs (``whole_runs_0`` ...)."""
     group = SHARED_RUNS.get(item.path.name, item.path.name)
-    for i, lane in enumerate(WHOLE_RUN_LANES):
+    for i, lane in enumerate(_lanes()):
         if group in lane:
-            return f"whole_runs_{i if _cores() >= 4 else 0}"
+            return f"whole_runs_{i}"
     return group
 
 
@@ -193,7 +191,8 @@ def pytest_collection_modifyitems(config, items):
     this order, and xdist hands the first group to the first worker); the controller takes
     the order the workers collected."""
     if getattr(config.option, "numprocesses", None) or hasattr(config, "workerinput"):
-        order = _whole_run_order()
+        # the lanes' first groups first: xdist hands one group to each worker as it starts
+        order = [g for firsts in zip(*_lanes(), strict=True) for g in firsts]
 
         def rank(item):
             group = SHARED_RUNS.get(item.path.name, item.path.name)
