@@ -321,16 +321,37 @@ PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 JOBS_FIRST_NICE = 10
 
 
+#: This process's autogroup: "/autogroup-1301 nice 0", or empty where the process is in the
+#: root group (a session started before autogroups were enabled, or a container's init
+#: session: CI's runner), or absent (not Linux, or a kernel built without autogroups).
+AUTOGROUP = Path("/proc/self/autogroup")
+
+
+def autogroup_nice_now() -> int | None:
+    """The niceness of this process's autogroup, or None where it has none."""
+    try:
+        fields = AUTOGROUP.read_text().split()
+    except OSError:
+        return None
+    if len(fields) != 3 or fields[1] != "nice":
+        return None
+    try:
+        return int(fields[2])
+    except ValueError:
+        return None
+
+
 def _autogroup_nice(nice: int) -> int | None:
     """Set the niceness of this process's autogroup (its session) to ``nice``; return the one
-    it had, or None where there is none to set (no autogroups, not Linux, not allowed)."""
-    path = Path("/proc/self/autogroup")
-    try:
-        old = int(path.read_text().split()[-1])
-        if old != nice:
-            path.write_text(f"{nice}\n")
-    except (OSError, ValueError, IndexError):
+    it had, or None where there is none to set (no autogroup, not Linux, not allowed)."""
+    old = autogroup_nice_now()
+    if old is None:
         return None
+    if old != nice:
+        try:
+            AUTOGROUP.write_text(f"{nice}\n")
+        except OSError:
+            return None
     return old
 
 

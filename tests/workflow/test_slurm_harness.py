@@ -17,11 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+import slurm_harness
 from slurm_harness import (
     JOBS_FIRST_NICE,
     LocalSlurm,
     SlurmHarnessError,
     SnakemakeTimeoutError,
+    autogroup_nice_now,
     local_cluster_overrides,
     run_snakemake,
     slurm_unavailable_reason,
@@ -307,13 +309,33 @@ def test_slurm_run_matches_local_run(tmp_path: Path, seed: int, local_run: Path)
     assert not cluster.remaining_pids()
 
 
+@pytest.mark.parametrize(
+    ("text", "before", "after"),
+    [
+        ("/autogroup-1301 nice 3\n", 3, "10\n"),  # lowered, and the old value returned
+        ("/autogroup-1301 nice 10\n", 10, "/autogroup-1301 nice 10\n"),  # already low
+        ("", None, ""),  # the root group (CI's container): nothing to lower
+        (None, None, None),  # no such file (not Linux, no autogroups)
+    ],
+)
+def test_autogroup_is_lowered_only_where_the_session_has_one(
+    tmp_path: Path, monkeypatch, text: str | None, before: int | None, after: str | None
+) -> None:
+    path = tmp_path / "autogroup"
+    if text is not None:
+        path.write_text(text)
+    monkeypatch.setattr(slurm_harness, "AUTOGROUP", path)
+    assert autogroup_nice_now() == before
+    assert slurm_harness._autogroup_nice(JOBS_FIRST_NICE) == before
+    assert (path.read_text() if path.exists() else None) == after
+
+
 def test_exit_cancels_running_jobs_and_stops_daemons(tmp_path: Path) -> None:
     reason = slurm_unavailable_reason()
     if reason is not None:
         pytest.skip(reason)
     pid_file = tmp_path / "job.pid"
-    autogroup = Path("/proc/self/autogroup")
-    nice_before = autogroup.read_text().split()[-1] if autogroup.is_file() else None
+    nice_before = autogroup_nice_now()
     cluster = LocalSlurm(tmp_path / "cluster", timeout_s=60)
     with cluster:
         res = subprocess.run(
@@ -334,10 +356,10 @@ def test_exit_cancels_running_jobs_and_stops_daemons(tmp_path: Path) -> None:
         # the job runs in a session of its own (slurmstepd's): the scheduler's autogroups
         # weigh it against this whole session, which yields to it while the cluster is up
         assert os.getsid(job_pid) != os.getsid(0)
-        if cluster._yielded is not None:  # it had an autogroup to lower (Linux)
-            assert autogroup.read_text().split()[-1] == str(JOBS_FIRST_NICE)
+        assert cluster._yielded == nice_before
+        if nice_before is not None:  # it had an autogroup to lower (Linux)
+            assert autogroup_nice_now() == JOBS_FIRST_NICE
     assert not is_running(job_pid), "the running job survived LocalSlurm.__exit__"
-    if nice_before is not None:
-        assert autogroup.read_text().split()[-1] == nice_before  # as it was
+    assert autogroup_nice_now() == nice_before  # as it was
     assert not [name for name, pid in cluster.pids.items() if is_running(pid)]
     assert not cluster.remaining_pids()
