@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 import slurm_harness
+import yaml
 from slurm_harness import (
     JOBS_FIRST_NICE,
     LocalSlurm,
