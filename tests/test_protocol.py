@@ -4,6 +4,7 @@ fixture of conftest.py), cold and observed start."""
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from facedyn.errors import InvalidSignalError
@@ -253,3 +254,19 @@ def test_observed_start_protocol_scores_both_protocols_on_the_same_frames(split)
     assert tab.loc[("cold", "deterministic"), "rmse_px"] == pytest.approx(
         rmse_px(np.where(m[:, :, None], np.nan_to_num(truth), 0.0), det, m)
     )
+
+
+def test_observed_protocol_without_units_gives_the_same_table(split):
+    # the workflow keeps only the table of the observed-start protocol (observed.tsv), so it
+    # skips the units' scoring: the table and the meta must not change, the units be empty
+    from facedyn.evaluate.protocol import evaluate_observed
+
+    kw = dict(seed=split.seed, baselines=fit_baselines(split.model, split.train, split.params))
+    full = evaluate_observed(split.model, split.train, split.part, split.params, **kw)
+    lean = evaluate_observed(
+        split.model, split.train, split.part, split.params, score_units=False, **kw
+    )
+    assert len(full.units) > 0 and set(full.units["protocol"]) == {"cold", "observed"}
+    assert len(lean.units) == 0 and list(lean.units.columns) == list(full.units.columns)
+    pd.testing.assert_frame_equal(lean.table, full.table)
+    np.testing.assert_equal(lean.meta, full.meta)

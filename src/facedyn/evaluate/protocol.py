@@ -975,6 +975,7 @@ def score_methods(
     seed: int = 0,
     n_mouth: int = 8,
     start: int = 0,
+    score_units: bool = True,
 ) -> Evaluation:
     """Score the motions of any methods against the truth of a test part (every column).
 
@@ -1003,6 +1004,10 @@ def score_methods(
     start : int, default 0
         Score frames ``start ..`` only (the observed-start protocol scores the frames after
         the observed window); units are cut to them, units left empty are dropped.
+    score_units : bool, default True
+        False leaves ``units`` of the result empty (its columns only): each bootstrap unit
+        is scored again on its own frames, and a caller that keeps only the table does not
+        need them. The table and ``meta`` are the same either way.
 
     Returns
     -------
@@ -1027,7 +1032,7 @@ def score_methods(
     rows, undefined, details = _score_unit(tep, mask, samples, lm, ctx, keep_details=True)
     table = pd.DataFrame(rows, columns=["method", *COLUMNS])
     unit_rows = []
-    for u, (a, b) in enumerate(units):
+    for u, (a, b) in enumerate(units if score_units else ()):
         m = mask[a:b]
         if not m.any():
             continue
@@ -1146,6 +1151,7 @@ def evaluate_observed(
     baselines: tuple[dict[str, Any], dict[str, str]] | None = None,
     observed_seconds: float = OBSERVED_SECONDS,
     calibrated: bool = True,
+    score_units: bool = True,
 ) -> Evaluation:
     """The observed-start protocol: the first ``observed_seconds`` of the test part are seen.
 
@@ -1164,6 +1170,11 @@ def evaluate_observed(
     model, train, test, params, seed, n_mouth, include_baselines, baselines
         As in :func:`evaluate_split`.
     observed_seconds : float, default 0.2
+    calibrated : bool, default True
+        The sampled modes' starts (:class:`~facedyn.synthesis.synthesizer.Synthesizer`).
+    score_units : bool, default True
+        False: ``units`` holds its columns only (:func:`score_methods`); the workflow keeps
+        the table alone.
 
     Returns
     -------
@@ -1228,7 +1239,14 @@ def evaluate_observed(
         observed[mode] = np.stack(runs)
     kw = _scoring_of(model, params, seed, n_mouth)
     evs = {
-        name: score_methods({m: smp[m] for m in METHODS if m in smp}, train, test, start=n0, **kw)
+        name: score_methods(
+            {m: smp[m] for m in METHODS if m in smp},
+            train,
+            test,
+            start=n0,
+            score_units=score_units,
+            **kw,
+        )
         for name, smp in (("cold", cold), ("observed", observed))
     }
     table = pd.concat([e.table.assign(protocol=k) for k, e in evs.items()], ignore_index=True)[

@@ -157,8 +157,15 @@ def _evaluate_loaded(
     if out_observed_tsv is not None:
         from facedyn.evaluate.protocol import evaluate_observed
 
-        obs = evaluate_observed(
-            model, train, part, ep, seed=seed, baselines=fitted, calibrated=calibrated
+        obs = evaluate_observed(  # its table alone is written: no unit is scored
+            model,
+            train,
+            part,
+            ep,
+            seed=seed,
+            baselines=fitted,
+            calibrated=calibrated,
+            score_units=False,
         )
         with atomic_path(out_observed_tsv) as tmp:
             obs.table.to_csv(tmp, sep="\t", index=False, float_format="%.6f", na_rep="nan")
