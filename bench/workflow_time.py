@@ -34,12 +34,14 @@ def rule_of(path: Path) -> str:
 
 def collect(config: Path, root: Path) -> pd.DataFrame:
     """Every benchmark file of the config's datasets (a ``datasets:`` list, else ``dataset``),
-    their clips and batches, and the summary included."""
+    their clips and batches, the summary, and the jobs of no dataset (``benchmarks/*.tsv``:
+    the demo clip) included."""
     cfg = yaml.safe_load(config.read_text())
     names = [d["name"] for d in cfg.get("datasets") or []] or [cfg["dataset"]]
     if cfg.get("datasets"):
         names.append("summary")
     files = [f for n in names for f in sorted((root / "benchmarks" / n).rglob("*.tsv"))]
+    files += sorted((root / "benchmarks").glob("*.tsv"))
     rows = []
     for f in files:
         if not f.is_file():

@@ -86,7 +86,17 @@ def test_workflow_time_prefers_the_logs_figures_to_the_sampled_benchmark(tmp_pat
     from facedyn.pipeline._common import RESOURCES
 
     log.write_text("evaluate 1/1: x\n" + RESOURCES.format(38.01, 540.6) + "\n")
+    # a job of no dataset (the demo clip) counts too; another dataset's does not
+    (tmp_path / "benchmarks" / "demo_clip.tsv").write_text(
+        header + "6.3\t0:00:06\t256\t0\t0\t0\t0\t0\t90\t6.1\n"
+    )
+    (tmp_path / "logs" / "demo_clip.log").write_text(RESOURCES.format(6.06, 256.5) + "\n")
+    other = tmp_path / "benchmarks" / "e" / "fit.tsv"
+    other.parent.mkdir(parents=True)
+    other.write_text(header + "9.0\t0:00:09\t300\t0\t0\t0\t0\t0\t90\t8.0\n")
     t = _workflow_time().collect(cfg, tmp_path).set_index("rule")
+    assert sorted(t.index) == ["demo_clip", "evaluate", "track"]
     assert t.loc["evaluate", "cpu_s"] == 38.01 and t.loc["evaluate", "max_rss_mb"] == 540.6
     assert t.loc["track", "cpu_s"] == 12.0 and not t.loc["track", "own"]  # no log: sampled
     assert t.loc["evaluate", "wall_s"] == 37.3
+    assert t.loc["demo_clip", "cpu_s"] == 6.06 and t.loc["demo_clip", "wall_s"] == 6.3
