@@ -17,7 +17,6 @@ Skips with the harness's reason where SLURM cannot come up (not root, no apt-get
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import sys
@@ -53,19 +52,14 @@ def env_with_venv(env: dict) -> dict:
     return dict(env, PATH=f"{bindir}:{env.get('PATH', '')}")
 
 
-def planned_jobs(work: Path, config: Path, env: dict) -> int:
-    """Jobs a run of the targets will submit to SLURM, from Snakemake's dry run (its
-    localrules run on the head node)."""
-    res = run_snakemake(
-        [*base_args(work, config), "--dry-run", "--quiet", "rules", "--", *TWO_DATASET_TARGETS],
-        work,
-        env,
-        timeout_s=120,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", res.stdout + res.stderr, re.M))
-    assert "total" in counts, res.stdout[-3000:]
-    return sum(int(n) for rule, n in counts.items() if rule not in local_rules() | {"total"})
+def planned_jobs(log: str) -> int:
+    """Jobs a run submits to SLURM, from the plan it prints first (Snakemake's "Job stats"
+    table; its localrules run on the head node)."""
+    table = re.search(r"^Job stats:\n(.*?)^total\s+(\d+)$", log, re.M | re.S)
+    assert table is not None, log[-3000:]
+    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", table.group(1), re.M))
+    assert sum(map(int, counts.values())) == int(table.group(2)), table.group(0)
+    return sum(int(n) for rule, n in counts.items() if rule not in local_rules())
 
 
 def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
@@ -76,7 +70,6 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     work = tmp_path / "slurm"
     config = write_two_dataset_config(work, second_clip)
     shutil.copytree(local / "data" / "demo", work / "data" / "demo")  # spk_a's clip, as made
-    n_jobs = planned_jobs(work, config, env_with_venv(dict(os.environ)))
 
     cluster = LocalSlurm(tmp_path / "cluster", timeout_s=60)
     with cluster:
@@ -97,6 +90,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
         slurm_s = time.perf_counter() - t0
         ctld = cluster.log_text("slurmctld")
         assert res.returncode == 0, f"{res.stderr[-4000:]}\n--- slurmctld ---\n{ctld[-3000:]}"
+    n_jobs = planned_jobs(res.stderr)
     # every job of the plan (both datasets, the sweep points, the summary) went through sbatch
     submitted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
     assert len(submitted) == n_jobs, ctld[-3000:]
