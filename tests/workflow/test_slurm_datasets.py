@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,6 +30,7 @@ from conftest import (
     TWO_DATASETS,
     benchmark_seconds,
     compare_runs,
+    job_counts,
     write_two_dataset_config,
 )
 from slurm_harness import (
@@ -52,14 +54,12 @@ def env_with_venv(env: dict) -> dict:
     return dict(env, PATH=f"{bindir}:{env.get('PATH', '')}")
 
 
-def planned_jobs(log: str) -> int:
-    """Jobs a run submits to SLURM, from the plan it prints first (Snakemake's "Job stats"
-    table; its localrules run on the head node)."""
-    table = re.search(r"^Job stats:\n(.*?)^total\s+(\d+)$", log, re.M | re.S)
-    assert table is not None, log[-3000:]
-    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", table.group(1), re.M))
-    assert sum(map(int, counts.values())) == int(table.group(2)), table.group(0)
-    return sum(int(n) for rule, n in counts.items() if rule not in local_rules())
+def planned_jobs(run: subprocess.CompletedProcess) -> int:
+    """Jobs a run submits to SLURM, from the plan it prints first (its job table; its
+    localrules run on the head node)."""
+    counts = job_counts(run)
+    assert "total" in counts, run.stderr[-3000:]
+    return sum(n for rule, n in counts.items() if rule not in local_rules() | {"total"})
 
 
 def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
@@ -90,7 +90,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
         slurm_s = time.perf_counter() - t0
         ctld = cluster.log_text("slurmctld")
         assert res.returncode == 0, f"{res.stderr[-4000:]}\n--- slurmctld ---\n{ctld[-3000:]}"
-    n_jobs = planned_jobs(res.stderr)
+    n_jobs = planned_jobs(res)
     # every job of the plan (both datasets, the sweep points, the summary) went through sbatch
     submitted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
     assert len(submitted) == n_jobs, ctld[-3000:]
