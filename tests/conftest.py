@@ -149,9 +149,11 @@ LAST = (
     "test_landmarks.py",
     "test_batches.py",
 )
-#: The niceness of the tests outside :data:`WHOLE_RUNS` under ``pytest -n`` (Linux's scheduler
-#: gives a process of niceness 10 about a tenth of the CPU of one at 0 when both want it).
-LIGHT_NICE = 10
+#: The niceness of the tests outside :data:`WHOLE_RUNS` under ``pytest -n``: the lowest. Where
+#: both want the CPU, Linux's scheduler weighs a process of niceness 19 at 15 against 1024 for
+#: one at 0 (at 10: 110, so two such workers took about a tenth of the 2 cores from a whole
+#: run); they still take every cycle the whole runs leave idle.
+LIGHT_NICE = 19
 
 
 def _cores() -> int:

@@ -314,10 +314,11 @@ PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 #: The niceness of the caller's session while a :class:`LocalSlurm` is up. slurmstepd starts
 #: every job in a session of its own, and Linux's autogroup scheduler (where
 #: /proc/sys/kernel/sched_autogroup_enabled is 1) shares the CPU between sessions before the
-#: niceness of their processes counts: on 2 cores, with the other pytest workers busy (at
-#: niceness 10, tests/conftest.py), the two-dataset run's jobs took about 10 s each instead of
-#: 7. Lowering the caller's session for the cluster's lifetime gives its jobs the CPU first,
-#: as the whole runs of the pytest session have it.
+#: niceness of their processes counts: on 2 cores, with the other pytest workers busy (at a
+#: lower niceness, tests/conftest.py), the two-dataset run's jobs took about 10 s each instead
+#: of 7. Lowering the caller's session for the cluster's lifetime gives its jobs the CPU first,
+#: as the whole runs of the pytest session have it. Not to the lowest: the session holds the
+#: run's own Snakemake too, which runs the local rules between the jobs.
 JOBS_FIRST_NICE = 10
 
 
