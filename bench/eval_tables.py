@@ -14,6 +14,10 @@ clone's ``make demo`` by tests/workflow/test_readme.py) is ``--readme``; after `
 
 writes it into the README, with the line naming the machine it was made on
 (:func:`machine`): the demo's numbers move with the CPU's floating-point kernels.
+
+``--sweep`` prints every point of the dataset's sweep (``sweep/summary.tsv``) with its
+validation and test scores, the chosen one marked (``sweep/chosen.json``): the README's sweep
+table, after a run with ``config/sweep_features.yaml`` added.
 """
 
 from __future__ import annotations
@@ -226,6 +230,65 @@ def update_readme(text: str, root: Path) -> str:
     return text[:a] + (line if name is not None else "\n" + line) + text[b:]
 
 
+#: The sweep table's score columns: (summary.tsv column without val_/test_, header).
+SWEEP_SCORES = (
+    ("deterministic_rmse_px", "deterministic RMSE (px)"),
+    ("full_energy_score", "full energy score"),
+    ("deterministic_aperture_corr", "deterministic aperture corr."),
+)
+
+
+def _g4(v: float) -> str:
+    """Four significant digits (the sweep's points differ by a fraction of a per cent)."""
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.4g}"
+
+
+def sweep_table(root: Path) -> str:
+    """Every point of ``root/sweep/summary.tsv`` (Markdown): features, u_dim, the orders it
+    fitted, and each of :data:`SWEEP_SCORES` on the validation part and the test clips; the
+    point of ``chosen.json`` in bold, the best validation value of each score marked with a
+    star, and a point that could not be fitted with its error."""
+    sweep = root / "sweep"
+    t = pd.read_csv(sweep / "summary.tsv", sep="\t")
+    chosen = json.loads((sweep / "chosen.json").read_text())["chosen"]
+    key = ("features", "u_dim", "n_det", "n_stoch")
+
+    def same(row, point) -> bool:
+        def norm(v):
+            return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
+
+        return point is not None and all(norm(row[k]) == norm(point.get(k)) for k in key)
+
+    best = {}
+    for col, _ in SWEEP_SCORES:
+        v = t.get(f"val_{col}")
+        if v is not None and v.notna().any():
+            best[col] = v.max() if col.endswith("_corr") else v.min()
+    head = ["features", "u_dim", "n_det", "n_stoch"]
+    head += [f"{name}: validation / test" for _, name in SWEEP_SCORES]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def order(r, k):
+        fitted = r.get(f"{k}_fitted")
+        asked = "auto" if pd.isna(r[k]) else str(int(r[k]))
+        return asked if pd.isna(fitted) else f"{int(fitted)} ({asked})"
+
+    for _, r in t.iterrows():
+        cells = [str(r["features"]), str(int(r["u_dim"])), order(r, "n_det"), order(r, "n_stoch")]
+        error = r.get("error")
+        if isinstance(error, str) and error:
+            cells += [f"not fitted: {error}"] + [""] * (len(SWEEP_SCORES) - 1)
+        else:
+            for col, _ in SWEEP_SCORES:
+                val, test = r.get(f"val_{col}", math.nan), r.get(f"test_{col}", math.nan)
+                star = " *" if col in best and val == best[col] else ""
+                cells.append(f"{_g4(val)}{star} / {_g4(test)}")
+        if same(r, chosen):
+            cells = [f"**{c}**" if c else c for c in cells]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", required=True)
@@ -235,8 +298,12 @@ def main() -> None:
     what.add_argument(
         "--update-readme", type=Path, metavar="README", help="write the demo table into README"
     )
+    what.add_argument("--sweep", action="store_true", help="print every point of the sweep")
     args = p.parse_args()
     root = args.results / args.dataset
+    if args.sweep:
+        print(sweep_table(root))
+        return
     if args.readme:
         print(readme_table(root))
         return

@@ -164,3 +164,55 @@ def test_update_readme_writes_the_table_and_nothing_else(tables, tmp_path):
     assert after[b:] == before[old_b:]  # the line replaced, nothing else
     again = subprocess.run([*cmd, "--update-readme", str(readme)], capture_output=True, text=True)
     assert "the demo table unchanged" in again.stdout and readme.read_text() == after
+
+
+def _sweep(root: Path) -> Path:
+    """results/demo/sweep/ of three points at automatic orders: periodogram u_dim 4 (the best
+    validation RMSE and energy, chosen), mfcc u_dim 4 (the best validation aperture
+    correlation) and logmel u_dim 16, which could not be fitted."""
+    d = root / "demo" / "sweep"
+    d.mkdir(parents=True)
+    cols = ["features", "u_dim", "n_det", "n_det_fitted", "n_stoch", "n_stoch_fitted", "error"]
+    for score in ("deterministic_rmse_px", "full_energy_score", "deterministic_aperture_corr"):
+        cols += [f"val_{score}", f"test_{score}"]
+    rows = [
+        ["periodogram", 4, "nan", 3, "nan", 7, "nan", 2.0, 2.5, 20.0, 21.0, 0.5, 0.55],
+        ["mfcc", 4, "nan", 2, "nan", 9, "nan", 2.1, 2.2, 20.5, 20.25, 0.7, 0.65],
+        ["logmel", 16, "nan", "nan", "nan", "nan", "too few frames", *["nan"] * 6],
+    ]
+    (d / "summary.tsv").write_text("\n".join("\t".join(map(str, r)) for r in [cols, *rows]) + "\n")
+    chosen = {"features": "periodogram", "u_dim": 4, "n_det": None, "n_stoch": None}
+    (d / "chosen.json").write_text(json.dumps({"chosen": chosen}))
+    return root
+
+
+def test_sweep_table_marks_the_chosen_point_the_best_values_and_the_failed_point(tables, tmp_path):
+    lines = tables.sweep_table(_sweep(tmp_path) / "demo").splitlines()
+    assert lines[0].startswith("| features | u_dim | n_det | n_stoch | deterministic RMSE")
+    assert len(lines) == 5
+    assert lines[2] == (
+        "| **periodogram** | **4** | **3 (auto)** | **7 (auto)** | **2 * / 2.5** "
+        "| **20 * / 21** | **0.5 / 0.55** |"
+    )
+    assert lines[3] == (
+        "| mfcc | 4 | 2 (auto) | 9 (auto) | 2.1 / 2.2 | 20.5 / 20.25 | 0.7 * / 0.65 |"
+    )
+    assert lines[4] == "| logmel | 16 | auto | auto | not fitted: too few frames |  |  |"
+
+
+def test_sweep_table_from_the_command_line(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--dataset",
+            "demo",
+            "--results",
+            str(_sweep(tmp_path)),
+            "--sweep",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.count("\n") == 5 and "**periodogram**" in proc.stdout
