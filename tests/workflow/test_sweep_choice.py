@@ -5,9 +5,17 @@ the tiny config (tests/workflow/conftest.py), so no job runs."""
 from __future__ import annotations
 
 import re
+import subprocess
 
 import yaml
-from conftest import run_snakemake, write_tiny_config
+from conftest import (
+    REPO,
+    job_counts,
+    run_snakemake,
+    snakemake_cmd,
+    snakemake_env,
+    write_tiny_config,
+)
 
 
 def _plan(tmp_path, target, **model):
@@ -64,3 +72,29 @@ def test_the_old_single_criterion_key_is_named(tmp_path):
     assert out.returncode != 0
     text = out.stdout + out.stderr
     assert "sweep.criterion" in text and "criterion_deterministic" in text
+
+
+def test_sweep_features_overlay_widens_the_sweep_and_nothing_else(tmp_path):
+    """config/sweep_features.yaml (the README's six-point sweep) after a config: the sweep's
+    jobs cover three speech features at two input dimensions; every other rule's jobs are
+    the same as without it."""
+    config = write_tiny_config(tmp_path)
+    plan = ("--dry-run", "--quiet", "rules")
+    cmd = snakemake_cmd(tmp_path, config, *plan)
+    wide = cmd.copy()
+    wide.insert(cmd.index(str(config)) + 1, str(REPO / "config" / "sweep_features.yaml"))
+    jobs = {}
+    for name, c in (("base", cmd), ("wide", wide)):
+        out = subprocess.run(c, capture_output=True, text=True, env=snakemake_env(), timeout=300)
+        jobs[name] = job_counts(out)
+
+    def sweep(j):
+        return sum(n for r, n in j.items() if r.startswith("sweep_tiny_"))
+
+    def others(j):
+        return {r: n for r, n in j.items() if not r.startswith("sweep_tiny_") and r != "total"}
+
+    assert others(jobs["wide"]) == others(jobs["base"])
+    # one (features, u_dim) pair before, six after; each pair's points share their jobs
+    assert sweep(jobs["base"]) >= 1
+    assert sweep(jobs["wide"]) == 6 * sweep(jobs["base"])
