@@ -84,8 +84,10 @@ def test_fitted_check_and_fit_still_hold():
         # the evaluation's protocol, which the baselines job and the figure jobs import: its
         # tables are pandas, its scores import scipy where they compute
         ("facedyn.evaluate.protocol", ("sklearn", "scipy.stats", "scipy.signal")),
+        # the summary jobs: their tables are HTML and pandas; the intervals need no scipy.stats
+        ("facedyn.pipeline.summary", ("matplotlib", "scipy.stats", "sklearn")),
     ],
-    ids=["model", "protocol"],
+    ids=["model", "protocol", "summary"],
 )
 def test_start_up_imports_what_it_uses(modules, absent):
     code = f"import sys, {modules}\nprint(sorted(m for m in {absent!r} if m in sys.modules))"

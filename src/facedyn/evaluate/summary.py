@@ -93,8 +93,11 @@ def read_dataset_tables(
 
 
 def _t_interval(x: NDArray[np.float64], level: float) -> tuple[float, float, float]:
-    """Mean and Student-t interval of the finite values (NaN interval below two)."""
-    from scipy import stats
+    """Mean and Student-t interval of the finite values (NaN interval below two).
+
+    The quantile is scipy.special's ``stdtrit``, which is what ``scipy.stats.t.ppf`` returns,
+    without importing scipy.stats (0.6 s of the job that writes the table across datasets)."""
+    from scipy.special import stdtrit
 
     x = x[np.isfinite(x)]
     if x.size == 0:
@@ -102,7 +105,7 @@ def _t_interval(x: NDArray[np.float64], level: float) -> tuple[float, float, flo
     m = float(x.mean())
     if x.size < 2:
         return m, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    half = float(stdtrit(x.size - 1, 0.5 + level / 2) * x.std(ddof=1) / math.sqrt(x.size))
     return m, m - half, m + half
 
 

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from facedyn._atomic import atomic_path
-from facedyn.figures._style import PathLike
+
+#: Not facedyn.figures._style's: that module imports matplotlib, which an HTML table does not
+#: need (the metrics_summary job would import it for nothing).
+PathLike = str | os.PathLike[str]
 
 
 def _comparison_rows(table, reference: str, wins: str = "wins {} %") -> str:
