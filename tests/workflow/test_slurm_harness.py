@@ -312,8 +312,14 @@ def test_slurm_run_matches_local_run(tmp_path: Path, seed: int, local_run: Path)
 @pytest.mark.parametrize(
     ("text", "before", "after"),
     [
-        ("/autogroup-1301 nice 3\n", 3, "10\n"),  # lowered, and the old value returned
-        ("/autogroup-1301 nice 10\n", 10, "/autogroup-1301 nice 10\n"),  # already low
+        # lowered to JOBS_FIRST_NICE, and the old value returned
+        ("/autogroup-1301 nice 3\n", 3, f"{JOBS_FIRST_NICE}\n"),
+        # already there: left as it is
+        (
+            f"/autogroup-1301 nice {JOBS_FIRST_NICE}\n",
+            JOBS_FIRST_NICE,
+            f"/autogroup-1301 nice {JOBS_FIRST_NICE}\n",
+        ),
         ("", None, ""),  # the root group (CI's container): nothing to lower
         (None, None, None),  # no such file (not Linux, no autogroups)
     ],
