@@ -209,6 +209,65 @@ def test_write_video_failure_midway_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def _frames_threads() -> list[str]:
+    import threading
+
+    return [t.name for t in threading.enumerate() if t.name == "facedyn-frames"]
+
+
+def test_write_video_generator_error_is_raised_and_nothing_is_left(tmp_path):
+    """A generator's own exception reaches the caller with its type and message (it runs in
+    write_video's worker thread), no file is left and the worker is gone."""
+    made = []
+
+    def gen():
+        for t in range(6):
+            if t == 4:
+                raise KeyError("texture 4 is missing")
+            made.append(t)
+            yield np.full((48, 64, 3), 40 * t, np.uint8)
+
+    out = tmp_path / "gen.mp4"
+    with pytest.raises(KeyError, match="texture 4 is missing"):
+        write_video(out, gen(), FPS, preset="ultrafast")
+    assert made == [0, 1, 2, 3]
+    assert list(tmp_path.iterdir()) == []
+    assert _frames_threads() == []
+
+
+def test_write_video_stops_and_closes_the_generator_when_encoding_fails(tmp_path):
+    """A bad frame stops the writing: the generator is closed (its ``finally`` runs) without
+    being run to its end, and the worker thread is gone."""
+    state = {"made": 0, "closed": False}
+
+    def gen():
+        try:
+            for t in range(1000):
+                state["made"] += 1
+                size = 50 if t == 3 else 48  # frame 3 has another size
+                yield np.zeros((size, 64, 3), np.uint8)
+        finally:
+            state["closed"] = True
+
+    with pytest.raises(MediaArgumentError, match="frame 3"):
+        write_video(tmp_path / "bad.mp4", gen(), FPS, preset="ultrafast")
+    assert state["closed"]
+    assert state["made"] < 10  # at most a few frames made ahead, not the 1000
+    assert list(tmp_path.iterdir()) == []
+    assert _frames_threads() == []
+
+
+def test_write_video_generator_frames_keep_their_order(tmp_path):
+    """Frames made ahead in the worker come out in their order: each decoded frame's level is
+    its index's, to the one level that the RGB -> YUV conversion rounds (frames are 5 apart)."""
+    n = 40
+    out = tmp_path / "order.mp4"
+    write_video(out, (np.full((48, 64), 5 * t, np.uint8) for t in range(n)), FPS, crf=0)
+    levels = np.array([np.median(f) for f in iter_frames(out)])
+    assert levels.shape == (n,)
+    assert np.abs(levels - 5 * np.arange(n)).max() <= 1
+
+
 def test_write_video_no_frames(tmp_path):
     with pytest.raises(EmptyMediaError, match="no frames"):
         write_video(tmp_path / "e.mp4", [], FPS)

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -632,6 +634,63 @@ def _frame_rgb(frame: object, index: int) -> np.ndarray:
     )
 
 
+class _Prefetch:
+    """The items of an iterable, made by a worker thread a few ahead of their consumer.
+
+    The encoder releases the GIL, so a generator that warps or decodes frames (the demo clip,
+    the side-by-side videos) runs beside it instead of between its calls; the frames and their
+    order are the same, so the file is the same bytes. At most ``depth`` items wait, so memory
+    stays bounded. An exception of the iterable is raised by ``next`` where its item would have
+    come. ``close`` stops the worker, closes the iterable (a generator's ``finally`` runs) and
+    waits for it, whether the iterable was used up or not.
+    """
+
+    def __init__(self, items: Iterable[object], depth: int = 2) -> None:
+        self._queue: queue.Queue[tuple[bool | None, object]] = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._worker = threading.Thread(
+            target=self._run, args=(iter(items),), name="facedyn-frames", daemon=True
+        )
+        self._worker.start()
+
+    def _put(self, entry: tuple[bool | None, object]) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._queue.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self, it: Iterator[object]) -> None:
+        try:
+            for item in it:
+                if not self._put((True, item)):
+                    return
+            self._put((False, None))
+        except BaseException as exc:  # handed to the consumer, raised there
+            self._put((None, exc))
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    def __iter__(self) -> _Prefetch:
+        return self
+
+    def __next__(self) -> object:
+        ok, item = self._queue.get()
+        if ok:
+            return item
+        if ok is False:
+            raise StopIteration
+        raise item  # type: ignore[misc]  (the iterable's exception)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._worker.join()
+
+
 def _aac_rate(rate: int) -> int:
     if rate in AAC_RATES:
         return rate
@@ -769,7 +828,10 @@ def write_video(
     -----
     Encoding is single-threaded (``threads=1``) and the muxer runs with ``+bitexact``
     (no encoder-version or creation-time tags), so equal input gives byte-identical files
-    with a given FFmpeg/x264 build. Audio is interleaved with the video as it is written.
+    with a given FFmpeg/x264 build. An iterable's frames are made in a worker thread, at most
+    two ahead of the encoder: a generator that warps or decodes runs beside the encoding, and
+    is closed when writing stops, an error included. Audio is interleaved with the video as
+    it is written.
     """
     _check_encoder(fps, crf, preset)
     if audio is not None and not isinstance(audio, Audio):
@@ -780,7 +842,25 @@ def write_video(
         raise MediaArgumentError(
             f"frames array has shape {frames.shape}; give (n_frames, H, W) or (n_frames, H, W, C)."
         )
-    it = iter(frames)
+    # an array's frames are at hand; an iterable's are made in a worker thread, ahead of the
+    # encoder (which releases the GIL), in the same order
+    it = iter(frames) if isinstance(frames, np.ndarray) else _Prefetch(frames)
+    try:
+        _write_frames(path, it, fps, audio, crf, preset)
+    finally:
+        if isinstance(it, _Prefetch):
+            it.close()
+
+
+def _write_frames(
+    path: str | os.PathLike[str],
+    it: Iterator[np.ndarray],
+    fps: float,
+    audio: Audio | None,
+    crf: int,
+    preset: str,
+) -> None:
+    """write_video's encoding of the frames of ``it`` (arguments checked)."""
     try:
         first = _frame_rgb(next(it), 0)
     except StopIteration:
