@@ -245,8 +245,9 @@ def _g4(v: float) -> str:
 
 def sweep_table(root: Path) -> str:
     """Every point of ``root/sweep/summary.tsv`` (Markdown): features, u_dim, the orders it
-    fitted, and each of :data:`SWEEP_SCORES` on the validation part and the test clips; the
-    point of ``chosen.json`` in bold, the best validation value of each score marked with a
+    fitted, each of :data:`SWEEP_SCORES` on the validation part and the test clips and, where
+    recorded, the stochastic subsystem's stationary variance over its data's; the point of
+    ``chosen.json`` in bold, the best validation value of each score marked with a
     star, and a point that could not be fitted with its error."""
     sweep = root / "sweep"
     t = pd.read_csv(sweep / "summary.tsv", sep="\t")
@@ -266,6 +267,11 @@ def sweep_table(root: Path) -> str:
             best[col] = v.max() if col.endswith("_corr") else v.min()
     head = ["features", "u_dim", "n_det", "n_stoch"]
     head += [f"{name}: validation / test" for _, name in SWEEP_SCORES]
+    # the stochastic subsystem's stationary variance over its training data's, where the
+    # sweep recorded it (since it does): about 1 when its samples are as wide as the data
+    width = "stochastic_variance_ratio" in t
+    if width:
+        head.append("stationary / data variance")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def order(r, k):
@@ -277,12 +283,15 @@ def sweep_table(root: Path) -> str:
         cells = [str(r["features"]), str(int(r["u_dim"])), order(r, "n_det"), order(r, "n_stoch")]
         error = r.get("error")
         if isinstance(error, str) and error:
-            cells += [f"not fitted: {error}"] + [""] * (len(SWEEP_SCORES) - 1)
+            cells += [f"not fitted: {error}"] + [""] * (len(SWEEP_SCORES) - 1 + width)
         else:
             for col, _ in SWEEP_SCORES:
                 val, test = r.get(f"val_{col}", math.nan), r.get(f"test_{col}", math.nan)
                 star = " *" if col in best and val == best[col] else ""
                 cells.append(f"{_g4(val)}{star} / {_g4(test)}")
+            if width:
+                ratio = r["stochastic_variance_ratio"]
+                cells.append("" if pd.isna(ratio) else _g4(ratio))
         if same(r, chosen):
             cells = [f"**{c}**" if c else c for c in cells]
         lines.append("| " + " | ".join(cells) + " |")

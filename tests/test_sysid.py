@@ -20,6 +20,7 @@ from facedyn.identify.sysid import (
     OrderCapWarning,
     StabilizationWarning,
     order_candidates,
+    stationary_variance_ratio,
 )
 from facedyn.io.modelfile import FacedynModel, load_model, save_model
 
@@ -458,6 +459,45 @@ def test_save_load_round_trip_keeps_every_attribute(seed, tmp_path) -> None:
         strict=True,
     ):
         np.testing.assert_array_equal(a, b)
+
+
+# ---------------------------------------------------------------------------- sample width
+def test_stochastic_variance_ratio_is_one_for_a_model_of_its_data(seed: int) -> None:
+    """A model fitted at the true orders samples as wide as its data: the stochastic
+    subsystem's stationary variance over the fitted stochastic component's mean square is 1,
+    on a long record and on a 250-sample one (measured 0.999-1.000 and 0.997-1.006 over six
+    seeds; 2.76 on the kitchen video, whose A_s has a root of 0.9988)."""
+    *_, model = case(seed, False)
+    assert abs(model.stochastic_variance_ratio_ - 1.0) < 0.02
+    rng = np.random.default_rng(100 + seed)
+    sys = ss.random_decoupled_system(np.random.default_rng(seed))
+    u, y, *_ = ss.simulate_decoupled(sys, 250, rng)
+    short = DecoupledSubspaceID(n_det=4, n_stoch=4).fit(u, y)
+    assert abs(short.stochastic_variance_ratio_ - 1.0) < 0.05
+
+
+def test_stationary_variance_ratio_against_its_definition(rng) -> None:
+    """The true subsystem against a long simulation of its own output: 1 within sampling
+    error; the same data against a slower A_s (a root of 0.999): far above 1; an unstable A_s
+    has no stationary variance (inf); no states: the innovations' variance alone; no data or
+    no variance: nan."""
+    sys = ss.random_decoupled_system(rng)
+    p, T = sys["C_s"].shape[0], 40_000
+    e = rng.laplace(scale=1 / np.sqrt(2), size=(T + 500, p)) @ sys["D"].T
+    ys = ss.simulate(sys["A_s"], sys["K_s"], sys["C_s"], np.eye(p), e)[500:]
+    Re = sys["D"] @ sys["D"].T
+    A, K, C = sys["A_s"], sys["K_s"], sys["C_s"]
+    assert abs(stationary_variance_ratio(A, K, C, Re, ys) - 1.0) < 0.05
+    w, V = np.linalg.eig(A)
+    slow = np.real(V @ np.diag(w * 0.999 / np.abs(w).max()) @ np.linalg.inv(V))
+    assert stationary_variance_ratio(slow, K, C, Re, ys) > 2.0
+    assert stationary_variance_ratio(1.01 * A / np.abs(w).max(), K, C, Re, ys) == np.inf
+    none = np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0))
+    v = e[:1000]
+    want = np.trace(Re) / np.mean(np.sum(v**2, axis=1))
+    assert stationary_variance_ratio(*none, Re, v) == pytest.approx(want)
+    assert np.isnan(stationary_variance_ratio(A, K, C, Re, np.zeros((0, p))))
+    assert np.isnan(stationary_variance_ratio(A, K, C, Re, np.zeros((5, p))))
 
 
 # ---------------------------------------------------------------------------- corrections

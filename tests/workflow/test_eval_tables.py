@@ -200,6 +200,21 @@ def test_sweep_table_marks_the_chosen_point_the_best_values_and_the_failed_point
     assert lines[4] == "| logmel | 16 | auto | auto | not fitted: too few frames |  |  |"
 
 
+def test_sweep_table_shows_the_sample_width_where_the_sweep_recorded_it(tables, tmp_path):
+    """A summary with the stochastic variance ratio gets its column (blank for the point that
+    could not be fitted); the older summary above has none."""
+    root = _sweep(tmp_path)
+    summary = root / "demo" / "sweep" / "summary.tsv"
+    lines = summary.read_text().splitlines()
+    ratios = ["stochastic_variance_ratio", "1.04", "19.7", "nan"]
+    summary.write_text("\n".join(f"{a}\t{b}" for a, b in zip(lines, ratios, strict=True)) + "\n")
+    out = tables.sweep_table(root / "demo").splitlines()
+    assert out[0].endswith("| stationary / data variance |")
+    assert out[2].endswith("| **0.5 / 0.55** | **1.04** |")
+    assert out[3].endswith("| 0.7 * / 0.65 | 19.7 |")
+    assert out[4] == "| logmel | 16 | auto | auto | not fitted: too few frames |  |  |  |"
+
+
 def test_sweep_table_from_the_command_line(tmp_path):
     proc = subprocess.run(
         [

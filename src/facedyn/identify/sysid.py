@@ -226,6 +226,15 @@ class DecoupledSubspaceID(Estimator):
         exactly the signal :meth:`innovations` returns with ``initial="training"``.
     singular_values_det_, singular_values_stoch_ : ndarray
         Canonical correlations of steps 2 and 5 (descending, in [0, 1]).
+    stochastic_variance_ratio_ : float
+        How wide the stochastic subsystem's samples are against the data: the total variance
+        of its stationary output, ``tr(C_s P C_s^T + innovation_cov_)`` with ``P`` from
+        ``P = A_s P A_s^T + K_s innovation_cov_ K_s^T``, over the mean square of the training
+        sequences' stochastic component (``y`` less the fitted deterministic response and
+        offset; :func:`stationary_variance_ratio`). About 1 for a model that describes its
+        data; much more than 1 means samples wider than anything seen in training, as on
+        short records whose ``A_s`` has a root near 1. Infinite when ``A_s`` is not stable.
+        Not added by the paper: a check on it.
     n_det_, n_stoch_ : int
     horizon_, input_window_ : int
         The horizon and input window used.
@@ -634,10 +643,13 @@ class DecoupledSubspaceID(Estimator):
         if oe is not None:
             self.refinement_ = oe_info
         th = self._theta()
-        E = np.concatenate(
-            [_ss.decoupled_innovations(th, a, b, z)[0] for a, b, z in zip(us, ys, zs, strict=True)]
-        )
+        runs = [_ss.decoupled_innovations(th, a, b, z) for a, b, z in zip(us, ys, zs, strict=True)]
+        E = np.concatenate([r[0] for r in runs])
         self.innovation_cov_ = 0.5 * (E.T @ E + (E.T @ E).T) / E.shape[0]
+        V = np.concatenate([r[3] for r in runs])  # the stochastic component y_s, as fitted
+        self.stochastic_variance_ratio_ = stationary_variance_ratio(
+            self.A_s_, self.K_s_, self.C_s_, self.innovation_cov_, V
+        )
         self._set_nuisance(zs)  # offsets relative to their mean; e unchanged
         return self
 
@@ -974,6 +986,36 @@ class DecoupledSubspaceID(Estimator):
         E = np.concatenate(es)
         Y = np.concatenate(ys)
         return float(1.0 - E.var(axis=0).sum() / Y.var(axis=0).sum())
+
+
+def stationary_variance_ratio(
+    A_s: ArrayLike, K_s: ArrayLike, C_s: ArrayLike, innovation_cov: ArrayLike, v: ArrayLike
+) -> float:
+    """Total stationary variance of the stochastic subsystem over the data's.
+
+    The subsystem ``x+ = A_s x + K_s e``, ``y_s = C_s x + e`` with ``Cov(e) = innovation_cov``
+    has the stationary output covariance ``C_s P C_s^T + innovation_cov``, ``P`` solving
+    ``P = A_s P A_s^T + K_s innovation_cov K_s^T``. Its trace is divided by the mean of
+    ``|v(t)|^2`` over the rows of ``v`` (the stochastic component the subsystem was fitted
+    to, zero-mean by construction). With no states the ratio is that of ``innovation_cov``
+    alone. ``inf`` when ``A_s`` has an eigenvalue on or outside the unit circle (no
+    stationary distribution); ``nan`` when ``v`` has no rows or no variance.
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    A, K, C = (np.asarray(a, np.float64) for a in (A_s, K_s, C_s))
+    S = np.asarray(innovation_cov, np.float64)
+    V = np.asarray(v, np.float64)
+    data = float(np.mean(np.sum(V**2, axis=1))) if V.shape[0] else float("nan")
+    if not np.isfinite(data) or data <= 0:
+        return float("nan")
+    total = float(np.trace(S))
+    if A.shape[0]:
+        if _ss.spectral_radius(A) >= 1.0:
+            return float("inf")
+        P = solve_discrete_lyapunov(A, K @ S @ K.T)
+        total += float(np.trace(C @ (0.5 * (P + P.T)) @ C.T))
+    return total / data
 
 
 class _Selection:

@@ -187,6 +187,12 @@ def fit_clips(
     return _fit_and_save(clips, out, audio_params, fit_params, summary, chosen, sweep)
 
 
+def finite_or_none(x: float | None) -> float | None:
+    """``x`` as a float for JSON, None when it is missing or not finite (no stationary
+    distribution, or no data to compare with)."""
+    return float(x) if x is not None and np.isfinite(x) else None
+
+
 def _bounds(model) -> list[str]:
     """Every automatic choice of the fit that landed on the largest value it was allowed (a
     bound, not a count), by name."""
@@ -218,6 +224,9 @@ def model_summary(model) -> dict[str, Any]:
         "singular_values_stoch": [float(v) for v in s.singular_values_stoch_[:12]],
         "eig_A_d": eig(s.A_d_),
         "eig_A_s": eig(s.A_s_),
+        # the stochastic subsystem's stationary variance over its training data's (~1 when
+        # its samples are as wide as the data; not the paper's, a check on it)
+        "stochastic_variance_ratio": finite_or_none(getattr(s, "stochastic_variance_ratio_", None)),
         "innovation_kurtosis": [float(k) for k in ica.kurtosis_],
         "innovation_normality_p": [float(p) for p in ica.normality_pvalue_],
         "corrections": list(s.corrections_),

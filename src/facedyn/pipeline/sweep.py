@@ -14,7 +14,7 @@ import numpy as np
 from facedyn._atomic import atomic_path
 from facedyn.identify.orders import SweepParams
 from facedyn.pipeline._common import PathLike, as_audio_params, as_fit_params, log, write_json
-from facedyn.pipeline.fit import training_clips
+from facedyn.pipeline.fit import finite_or_none, training_clips
 from facedyn.speech.features import AudioParams
 from facedyn.synthesis.params import SynthesisParams
 
@@ -233,6 +233,9 @@ def _one_point(
         "n_validation_parts": len(tables["val_"]),
         "shape_components": int(model.shape.n_components_),
         "corrections": list(model.system.corrections_),
+        # the stochastic subsystem's stationary variance over its training data's (~1: its
+        # samples are as wide as the data; model.json has the same for the fitted model)
+        "stochastic_variance_ratio": finite_or_none(model.system.stochastic_variance_ratio_),
     }
     for prefix, rows in tables.items():
         if rows:
