@@ -362,31 +362,36 @@ def main() -> None:
         )
     chosen = root / "sweep" / "chosen.json"
     if chosen.is_file():
-        c = json.loads(chosen.read_text())
+        print("\n" + "\n".join(sweep_choice_lines(json.loads(chosen.read_text()))))
 
-        columns = [c[k]["column"] for k in ("deterministic", "stochastic")]
 
-        def point(r):
-            scores = ", ".join(
-                f"{col[len('val_') :]} validation {_f(r.get(col))}, test "
-                f"{_f(r.get(col.replace('val_', 'test_')))}"
-                for col in columns
-            )
-            return (
-                f"{r['features']}, u_dim {r['u_dim']}, n_det {r.get('n_det_fitted', r['n_det'])}"
-                f", n_stoch {r.get('n_stoch_fitted', r['n_stoch'])}: {scores}"
-            )
+def sweep_choice_lines(c: dict) -> list[str]:
+    """What the sweep's ``chosen.json`` chose, and the best point of each feature set (a
+    feature set none of whose points could be fitted says so)."""
+    columns = [c[k]["column"] for k in ("deterministic", "stochastic")]
 
-        if c["chosen"] is None:
-            errors = "; ".join(f"{n}x {e}" for e, n in c.get("errors", {}).items())
-            print(f"\nSweep: no point could be fitted ({errors}).")
-        else:
-            by = f"{c['deterministic']['criterion']}, then {c['stochastic']['criterion']}"
-            print(f"\nSweep, chosen on validation by {by}: {point(c['chosen'])}.")
-        if c.get("failed_points"):
-            print(f"- {c['failed_points']} point(s) could not be fitted")
-        for f, r in c["best_per_features"].items():
-            print(f"- best {f}: {point(r)}")
+    def point(r):
+        scores = ", ".join(
+            f"{col[len('val_') :]} validation {_f(r.get(col))}, test "
+            f"{_f(r.get(col.replace('val_', 'test_')))}"
+            for col in columns
+        )
+        return (
+            f"{r['features']}, u_dim {r['u_dim']}, n_det {r.get('n_det_fitted', r['n_det'])}"
+            f", n_stoch {r.get('n_stoch_fitted', r['n_stoch'])}: {scores}"
+        )
+
+    if c["chosen"] is None:
+        errors = "; ".join(f"{n}x {e}" for e, n in c.get("errors", {}).items())
+        lines = [f"Sweep: no point could be fitted ({errors})."]
+    else:
+        by = f"{c['deterministic']['criterion']}, then {c['stochastic']['criterion']}"
+        lines = [f"Sweep, chosen on validation by {by}: {point(c['chosen'])}."]
+    if c.get("failed_points"):
+        lines.append(f"- {c['failed_points']} point(s) could not be fitted")
+    for f, r in c["best_per_features"].items():
+        lines.append(f"- best {f}: {point(r) if r is not None else 'no point could be fitted'}")
+    return lines
 
 
 if __name__ == "__main__":

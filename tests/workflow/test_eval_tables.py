@@ -215,6 +215,26 @@ def test_sweep_table_shows_the_sample_width_where_the_sweep_recorded_it(tables, 
     assert out[4] == "| logmel | 16 | auto | auto | not fitted: too few frames |  |  |  |"
 
 
+def test_sweep_choice_lines_when_no_point_of_a_feature_set_was_fitted(tables):
+    """HDTF's sweep fits no point (80 validation-training frames): chosen.json has no choice
+    and no best point per feature set, and the lines say so instead of failing."""
+    crit = {"column": "val_deterministic_rmse_px", "criterion": "deterministic_rmse_px"}
+    c = {
+        "chosen": None,
+        "deterministic": crit,
+        "stochastic": dict(crit, column="val_full_energy_score"),
+        "errors": {"too few frames": 6},
+        "failed_points": 6,
+        "best_per_features": {"logmel": None, "periodogram": None},
+    }
+    assert tables.sweep_choice_lines(c) == [
+        "Sweep: no point could be fitted (6x too few frames).",
+        "- 6 point(s) could not be fitted",
+        "- best logmel: no point could be fitted",
+        "- best periodogram: no point could be fitted",
+    ]
+
+
 def test_sweep_table_from_the_command_line(tmp_path):
     proc = subprocess.run(
         [
