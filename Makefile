@@ -90,10 +90,11 @@ endif
 	@$(pip-check)
 	touch $@
 
+# the workflow, then its report from the same Snakemake (--report-after-run: one start-up and
+# one plan instead of two; the same report, byte for byte)
 demo: $(STAMP)
-	$(BIN)/snakemake --cores $(CORES) --profile profiles/default --configfile $(CONFIG)
 	$(BIN)/snakemake --cores $(CORES) --profile profiles/default --configfile $(CONFIG) \
-		--report results/report.html
+		--report results/report.html --report-after-run
 	@$(BIN)/python -m facedyn outputs --config $(CONFIG)
 
 report: $(STAMP)
