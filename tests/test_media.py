@@ -268,6 +268,32 @@ def test_write_video_generator_frames_keep_their_order(tmp_path):
     assert np.abs(levels - 5 * np.arange(n)).max() <= 1
 
 
+def test_prefetched_frames_end_once_and_stay_ended():
+    """The worker's iterator: every item in order, then StopIteration on every later call
+    (not a wait for an item that will never come); close() leaves no thread."""
+    import threading
+
+    from facedyn.io.media import _Prefetch
+
+    it = _Prefetch(range(5))
+    assert list(it) == [0, 1, 2, 3, 4]
+    again: list[str] = []
+
+    def call_again():
+        try:
+            next(it)
+            again.append("an item")
+        except StopIteration:
+            again.append("StopIteration")
+
+    caller = threading.Thread(target=call_again, daemon=True)
+    caller.start()
+    caller.join(timeout=10)  # a wrong iterator would wait for ever: fail, do not hang
+    assert again == ["StopIteration"]
+    it.close()
+    assert _frames_threads() == []
+
+
 def test_write_video_no_frames(tmp_path):
     with pytest.raises(EmptyMediaError, match="no frames"):
         write_video(tmp_path / "e.mp4", [], FPS)

@@ -648,6 +648,7 @@ class _Prefetch:
     def __init__(self, items: Iterable[object], depth: int = 2) -> None:
         self._queue: queue.Queue[tuple[bool | None, object]] = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
+        self._done = False  # the end or the iterable's exception was handed out
         self._worker = threading.Thread(
             target=self._run, args=(iter(items),), name="facedyn-frames", daemon=True
         )
@@ -679,9 +680,12 @@ class _Prefetch:
         return self
 
     def __next__(self) -> object:
+        if self._done:  # an iterator that has ended stays ended
+            raise StopIteration
         ok, item = self._queue.get()
         if ok:
             return item
+        self._done = True
         if ok is False:
             raise StopIteration
         raise item  # type: ignore[misc]  (the iterable's exception)
