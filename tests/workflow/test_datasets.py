@@ -97,6 +97,9 @@ def test_dry_run_plans_every_dataset_and_one_summary(tmp_path, second_clip):
     assert counts["sweep_spk_a_0"] == 1 and counts["sweep_summary"] == 1
     assert not [k for k in counts if k.startswith("sweep_spk_b")], counts
     assert counts["datasets_summary"] == 1
+    # the summary's folder is not a dataset: no rule's input function is tried on it (Snakemake
+    # printed a KeyError of metrics_summary's in every run with a summary)
+    assert "Exception" not in out.stdout + out.stderr, out.stderr[-3000:]
 
 
 @pytest.mark.parametrize(

@@ -340,9 +340,12 @@ def batch_rule_datasets(jobs):
 BATCH_DATASETS = batch_rule_datasets(target_jobs(sys.argv))
 
 
-# Each wildcard constrained once, by pattern (the schemas' patterns for names).
+# Each wildcard constrained once, by pattern (the schemas' patterns for names). A dataset is
+# never a reserved name: otherwise results/summary/metrics.tsv also matches the per-dataset
+# metrics_summary, whose input functions fail on it, and Snakemake prints that failure in every
+# run that asks for the summary across datasets.
 wildcard_constraints:
-    dataset=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
+    dataset=r"(?!(?:" + "|".join(RESERVED_NAMES) + r")/)[A-Za-z0-9][A-Za-z0-9_.-]*",
     clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
     features=r"periodogram|logmel|mfcc",
     nd=r"\d+|auto",
