@@ -2,7 +2,8 @@
 34-speaker config, against Snakemake's own start-up (``snakemake --version``, the floor no
 workflow can go under) and the dry run of a one-rule workflow (the floor of a dry run: it adds
 the imports of the installed executor plugins; the SLURM plugin imports pandas). Also the jobs
-each plan holds and how many reach SLURM (the rest are ``localrules``), and what one cluster
+each plan holds and how many sbatch jobs they are under ``profiles/slurm`` (the ``localrules``
+run on the login node, and a dataset's fit and baselines are one job), and what one cluster
 job's own Snakemake takes to parse the 34-speaker workflow and plan its job.
 
     .venv/bin/python bench/parse_time.py [--repeat 3]
@@ -34,7 +35,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = Path(sys.executable).with_name("snakemake")
 sys.path.insert(0, str(REPO / "tests" / "workflow"))
-from slurm_harness import local_rules  # noqa: E402 (the workflow's localrules:)
+from slurm_harness import sbatch_jobs  # noqa: E402 (the localrules and the profile's groups)
 
 TRIVIAL = """rule all:
     input: "a.txt"
@@ -115,10 +116,9 @@ def phases(cmd: list[str], repeat: int) -> dict[str, float]:
 
 
 def plan(text: str) -> tuple[int, int]:
-    """(jobs, jobs SLURM gets) of a dry run's job table."""
+    """(jobs, sbatch jobs under profiles/slurm) of a dry run's job table."""
     counts = {k: int(v) for k, v in re.findall(r"^(\w+)\s+(\d+)$", text, re.M)}
-    remote = sum(n for k, n in counts.items() if k not in local_rules() | {"total"})
-    return counts["total"], remote
+    return counts["total"], sbatch_jobs(counts)
 
 
 def all_speakers_config(folder: Path) -> Path:
@@ -170,7 +170,7 @@ def main() -> None:
             cmd = ["-s", str(REPO / "Snakefile"), "--configfile", str(REPO / "config/grid.yaml")]
             cmd += ["--dry-run", "--quiet", "rules", "--cores", "1", "--directory", tmp]
             parts = phases(cmd, args.repeat)
-    print(f"| dry run (best of {args.repeat}) | wall s | jobs | jobs on SLURM |")
+    print(f"| dry run (best of {args.repeat}) | wall s | jobs | sbatch jobs |")
     print("|---|---|---|---|")
     for name, s, jobs, remote in rows:
         print(f"| {name} | {s:.2f} | {jobs if jobs is not None else ''} | {remote or ''} |")

@@ -1,12 +1,18 @@
 # SLURM clusters: `snakemake --profile profiles/slurm`
 # Needs `pip install -e .[slurm]` (snakemake-executor-plugin-slurm 2.8). Cluster-only keys live
 # here, never in config/config.yaml. Each job (a batch of clips of one stage, one sweep point,
-# a fit) becomes one sbatch job: 33 per GRID speaker; the small summaries (localrules) run on
-# the login node. Tested end to end on a local one-node cluster by
+# a fit with its baselines) becomes one sbatch job: 32 per GRID speaker; the small summaries
+# (localrules) run on the login node. Tested end to end on a local one-node cluster by
 # tests/workflow/test_slurm_harness.py (which overrides default-resources for its cluster).
 executor: slurm
 # Jobs submitted to the queue at the same time (the sweep is one job per point).
 jobs: 100
+# A dataset's fit and its baselines are one sbatch job: the baselines read the fit's model,
+# take seconds (10 s for a GRID speaker, against its fit's 62), and everything after them waits
+# for both, so a job of their own cost a start-up and a turn in the queue on the longest chain.
+groups:
+  - fit=identify
+  - baselines=identify
 default-resources:
   # REPLACE both placeholders before the first run, or override them on the command line:
   #   --default-resources slurm_partition=<partition> slurm_account=<account>

@@ -151,6 +151,30 @@ def local_rules() -> frozenset[str]:
     return frozenset(re.findall(r"\w+", block.group(1)))
 
 
+def profile_groups() -> dict[str, frozenset[str]]:
+    """{group: its rules} from the ``groups:`` (``rule=group``) of ``profiles/slurm``: under
+    SLURM the connected jobs of one group (a dataset's fit and baselines) are one sbatch job."""
+    import yaml
+
+    profile = Path(__file__).resolve().parents[2] / "profiles/slurm/config.yaml"
+    groups: dict[str, set[str]] = {}
+    for entry in yaml.safe_load(profile.read_text()).get("groups", []):
+        rule, _, group = entry.partition("=")
+        groups.setdefault(group, set()).add(rule)
+    return {group: frozenset(rules) for group, rules in groups.items()}
+
+
+def sbatch_jobs(counts: dict[str, int]) -> int:
+    """The sbatch jobs of a plan under ``profiles/slurm``, from its job table ``{rule: jobs}``
+    (with ``total``): every job but the localrules, a group's jobs of one dataset as one (each
+    rule of a group has one job per dataset)."""
+    remote = sum(n for rule, n in counts.items() if rule not in local_rules() | {"total"})
+    for rules in profile_groups().values():
+        n = [counts.get(rule, 0) for rule in rules]
+        remote -= sum(n) - max(n, default=0)
+    return remote
+
+
 def local_cluster_overrides(*, mem_mb: int, jobs: int) -> list[str]:
     """Command-line overrides of ``profiles/slurm`` for the one-node test cluster.
 

@@ -7,7 +7,8 @@ sweep and the summary across datasets with ``--cores 2``. The same config then r
 another folder through ``snakemake-executor-plugin-slurm`` on a one-node SLURM that the test
 brings up (tests/workflow/slurm_harness.py): every job but the small localrules (the
 training lists, tables, figures and summaries of common.smk's ``localrules:``) is one sbatch
-job (tracking, fits, sweeps, evaluations), the datasets' jobs side by side. Both runs start
+job (tracking, sweeps, evaluations; each dataset's fit and baselines together, the profile's
+group ``identify``), the datasets' jobs side by side. Both runs start
 from the same clips: spk_b's is given, and spk_a's demo clip is the one the local run made
 (copied in with its times, so the cluster's chain starts at tracking; the demo clip's job
 was 9 of the run's 51 s on the one-node cluster, and what it makes is an input here like any
@@ -38,6 +39,7 @@ from slurm_harness import (
     local_cluster_overrides,
     local_rules,
     run_snakemake,
+    sbatch_jobs,
     slurm_unavailable_reason,
 )
 
@@ -56,10 +58,10 @@ def env_with_venv(env: dict) -> dict:
 
 def planned_jobs(run: subprocess.CompletedProcess) -> int:
     """Jobs a run submits to SLURM, from the plan it prints first (its job table; its
-    localrules run on the head node)."""
+    localrules run on the head node, and each dataset's fit and baselines are one job)."""
     counts = job_counts(run)
     assert "total" in counts, run.stderr[-3000:]
-    return sum(n for rule, n in counts.items() if rule not in local_rules() | {"total"})
+    return sbatch_jobs(counts)
 
 
 def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_clip, tmp_path):
@@ -90,15 +92,23 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
         slurm_s = time.perf_counter() - t0
         ctld = cluster.log_text("slurmctld")
         assert res.returncode == 0, f"{res.stderr[-4000:]}\n--- slurmctld ---\n{ctld[-3000:]}"
-    n_jobs = planned_jobs(res)
-    # every job of the plan (both datasets, the sweep points, the summary) went through sbatch
+    n_sbatch = planned_jobs(res)
+    # every job of the plan (both datasets, the sweep points, the summary) went through sbatch,
+    # each dataset's fit and baselines as one job (the profile's group "identify")
+    assert n_sbatch == job_counts(res)["total"] - len(TWO_DATASETS) - sum(
+        n for rule, n in job_counts(res).items() if rule in local_rules()
+    )
     submitted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
-    assert len(submitted) == n_jobs, ctld[-3000:]
+    assert len(submitted) == n_sbatch, ctld[-3000:]
     root = work / ".snakemake" / "slurm_logs"
     slurm_logs = list(root.rglob("*.log"))
-    assert len(slurm_logs) == n_jobs
-    rules = {part for p in slurm_logs for part in p.relative_to(root).parts if part[:5] == "rule_"}
-    assert {"rule_fit", "rule_sweep_spk_a_0"} <= rules  # sbatch jobs, not localrules
+    assert len(slurm_logs) == n_sbatch
+    parts = {part for p in slurm_logs for part in p.relative_to(root).parts}
+    groups = [p for p in slurm_logs if p.relative_to(root).parts[0].startswith("group_identify")]
+    assert len(groups) == len(TWO_DATASETS), parts
+    assert not {"rule_fit", "rule_baselines"} & parts, parts
+    rules = {part for part in parts if part[:5] == "rule_"}
+    assert "rule_sweep_spk_a_0" in rules  # sbatch jobs, not localrules
     assert any(r.startswith("rule_track_") for r in rules), rules
     assert "rule_demo_clip" not in rules  # the local run's clip was taken as it is
     assert not cluster.remaining_pids()
@@ -116,7 +126,7 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
         sum(benchmark_seconds(work).values()),
     )
     print(
-        f"\n{n_jobs} jobs of two datasets: local --cores 2 {local_s:.1f} s wall "
+        f"\n{n_sbatch} sbatch jobs of two datasets: local --cores 2 {local_s:.1f} s wall "
         f"({own_local:.1f} s in the jobs' own benchmarks), SLURM one node {slurm_s:.1f} s wall "
         f"({own_slurm:.1f} s in the jobs)"
     )
