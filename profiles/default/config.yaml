@@ -1,6 +1,5 @@
 # Local runs (laptop, workstation): `snakemake --profile profiles/default`.
 cores: 2
-printshellcmds: true
 rerun-incomplete: true
 keep-going: false
 latency-wait: 5

@@ -38,4 +38,3 @@ latency-wait: 60
 # Retry a failed job once (node hiccups, preemption) before failing the workflow.
 retries: 1
 rerun-incomplete: true
-printshellcmds: true

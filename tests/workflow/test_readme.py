@@ -287,6 +287,15 @@ def test_readme_command_runs_on_a_fresh_clone(clone, cmd):
         timeout=1500,
     )
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    # what a user reads says what ran: no "Shell command: None" for each script job (the
+    # profiles printed shell commands, and the workflow has none), no input function's error
+    # from a rule Snakemake tried and dropped
+    noise = [
+        line
+        for line in (proc.stdout + proc.stderr).splitlines()
+        if line.startswith("Shell command: None") or "InputFunctionException" in line
+    ]
+    assert not noise, f"{cmd} printed {len(noise)} lines like {noise[0]!r}"
     clone.failed = None
     clone.ran.append(cmd)
 
