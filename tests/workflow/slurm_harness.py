@@ -33,6 +33,8 @@ import time
 from pathlib import Path
 from types import TracebackType
 
+import yaml
+
 from facedyn._atomic import atomic_path
 
 __all__ = [
@@ -154,8 +156,6 @@ def local_rules() -> frozenset[str]:
 def profile_groups() -> dict[str, frozenset[str]]:
     """{group: its rules} from the ``groups:`` (``rule=group``) of ``profiles/slurm``: under
     SLURM the connected jobs of one group (a dataset's fit and baselines) are one sbatch job."""
-    import yaml
-
     profile = Path(__file__).resolve().parents[2] / "profiles/slurm/config.yaml"
     groups: dict[str, set[str]] = {}
     for entry in yaml.safe_load(profile.read_text()).get("groups", []):

@@ -95,9 +95,9 @@ def test_two_datasets_through_slurm_equal_the_local_run(two_dataset_run, second_
     n_sbatch = planned_jobs(res)
     # every job of the plan (both datasets, the sweep points, the summary) went through sbatch,
     # each dataset's fit and baselines as one job (the profile's group "identify")
-    assert n_sbatch == job_counts(res)["total"] - len(TWO_DATASETS) - sum(
-        n for rule, n in job_counts(res).items() if rule in local_rules()
-    )
+    counts = job_counts(res)
+    n_local = sum(n for rule, n in counts.items() if rule in local_rules())
+    assert n_sbatch == counts["total"] - n_local - len(TWO_DATASETS)
     submitted = set(re.findall(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", ctld))
     assert len(submitted) == n_sbatch, ctld[-3000:]
     root = work / ".snakemake" / "slurm_logs"

@@ -345,7 +345,7 @@ BATCH_DATASETS = batch_rule_datasets(target_jobs(sys.argv))
 # metrics_summary, whose input functions fail on it, and Snakemake prints that failure in every
 # run that asks for the summary across datasets.
 wildcard_constraints:
-    dataset=r"(?!(?:" + "|".join(RESERVED_NAMES) + r")/)[A-Za-z0-9][A-Za-z0-9_.-]*",
+    dataset=r"(?!(?:" + "|".join(map(re.escape, RESERVED_NAMES)) + r")/)[A-Za-z0-9][A-Za-z0-9_.-]*",
     clip=r"[A-Za-z0-9][A-Za-z0-9_.-]*",
     features=r"periodogram|logmel|mfcc",
     nd=r"\d+|auto",

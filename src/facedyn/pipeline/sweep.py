@@ -56,8 +56,7 @@ def _mode_scores(row, prefix: str) -> dict[str, float | None]:
     out: dict[str, float | None] = {}
     for method in MODES:
         for col in SCORED:
-            v = float(row.loc[method, col])
-            out[f"{prefix}{method}_{col}"] = v if np.isfinite(v) else None
+            out[f"{prefix}{method}_{col}"] = finite_or_none(float(row.loc[method, col]))
     return out
 
 
