@@ -3,6 +3,8 @@ cross-validation recover a known look-ahead, and the candidates are what the doc
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -66,14 +68,38 @@ def test_known_look_ahead_is_recovered():
     mean = rng.uniform(100, 300, size=(l, 2))
     basis = rng.standard_normal((l, 2))
     clips = [_clip(rng, mean, basis) for _ in range(15)]
-    model = fit_face_model(
-        clips,
-        AudioParams(lead_ms=None, u_dim=2),
-        FitParams(
-            textures=False, n_stoch=0, shape_components=2, horizon_seconds=0.4, order_rule="one_se"
-        ),
-    )
+    said: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: said.append(record.getMessage())  # type: ignore[method-assign]
+    logger = logging.getLogger("facedyn.fit")
+    logger.addHandler(handler)
+    level, logger.level = logger.level, logging.INFO
+    try:
+        model = fit_face_model(
+            clips,
+            AudioParams(lead_ms=None, u_dim=2),
+            FitParams(
+                textures=False,
+                n_stoch=0,
+                shape_components=2,
+                horizon_seconds=0.4,
+                order_rule="one_se",
+            ),
+            progress=True,
+        )
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
     look = model.metadata["lookahead"]
+    # the log says what was chosen and how: the search's own n_det (chosen again by the
+    # identification), and the method's cross-validated scores, never a bare "None"
+    assert not [m for m in said if "None" in m], said
+    assert (
+        f"facedyn fit: look-ahead {model.lead_ms:.0f} ms, horizon {look['horizon']} by "
+        f"leave-clips-out CV, the search's best n_det {look['n_det']} (chosen again below)"
+    ) in said, said
+    method = [m for m in said if m.startswith("facedyn fit: identification method ")]
+    assert len(method) == 1 and "by leave-clips-out CV (paper " in method[0], said
     true_ms, frame_ms = LEAD_FRAMES * 1000 / FPS, 1000 / FPS
     # a look-ahead at least the true one (a longer one is representable as a pure delay, so
     # it predicts as well up to noise; it may be chosen, a shorter one may not)

@@ -113,3 +113,28 @@ def test_importing_facedyn_switches_no_matplotlib_backend():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_facedyn_warnings_print_as_one_line_without_the_source_location():
+    # what a user reads on the command line and in a rule's log (both configure logging):
+    # facedyn's warning and what to do, not the library line that issued it; a library's
+    # warning keeps Python's format, whose location helps a bug report
+    code = (
+        "import warnings\n"
+        "from facedyn._progress import configure_logging\n"
+        "from facedyn.errors import FacedynConvergenceWarning, FacedynWarning\n"
+        "configure_logging(0)\n"
+        "warnings.warn('too few frames; give more', FacedynWarning)\n"
+        "warnings.warn('stopped at max_iter', FacedynConvergenceWarning)\n"
+        "warnings.warn('from a library', DeprecationWarning)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-W", "always", "-c", code], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert lines[:2] == [
+        "FacedynWarning: too few frames; give more",
+        "FacedynConvergenceWarning: stopped at max_iter",
+    ], proc.stderr
+    assert re.match(r"<string>:7: DeprecationWarning: from a library$", lines[2]), proc.stderr

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+import warnings
 from collections.abc import Iterable, Iterator
 from typing import IO, Any, TypeVar
 
@@ -32,6 +33,21 @@ T = TypeVar("T")
 
 #: Bars are drawn on a terminal unless ``configure_logging(verbosity=-1)`` (``-q``) said not to.
 _BARS = {"enabled": True}
+
+
+#: How Python formats a warning (kept for the warnings that are not facedyn's).
+_PY_FORMATWARNING = warnings.formatwarning
+
+
+def _format_warning(message, category, filename, lineno, line=None) -> str:
+    """facedyn's own warnings as one line, ``FacedynWarning: what happened and what to do``,
+    without the source location and line that a user cannot act on; any other warning as
+    Python formats it (a library's location helps a bug report)."""
+    from facedyn.errors import FacedynWarning
+
+    if isinstance(category, type) and issubclass(category, FacedynWarning):
+        return f"{category.__name__}: {message}\n"
+    return _PY_FORMATWARNING(message, category, filename, lineno, line)
 
 
 def get_logger(name: str) -> logging.Logger:
@@ -59,7 +75,9 @@ class _StderrHandler(logging.StreamHandler):
 
 
 def configure_logging(verbosity: int = 0, stream: IO[str] | None = None) -> logging.Logger:
-    """Send facedyn's log records to ``stream`` (default: standard error).
+    """Send facedyn's log records to ``stream`` (default: standard error), and print
+    facedyn's warnings as one line each (:class:`facedyn.errors.FacedynWarning` and its
+    subclasses: ``Name: message``, without the source line).
 
     Parameters
     ----------
@@ -88,6 +106,7 @@ def configure_logging(verbosity: int = 0, stream: IO[str] | None = None) -> logg
     )
     logger.propagate = False
     _BARS["enabled"] = verbosity >= 0
+    warnings.formatwarning = _format_warning
     return logger
 
 

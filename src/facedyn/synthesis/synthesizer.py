@@ -602,7 +602,8 @@ def fit_face_model(
     _log(
         progress,
         f"shape model: {ids.size} points, kw = {shape.n_components_}; {len(seqs)} training "
-        f"sequences, {n_filled / max(n_samples, 1):.1%} of the samples filled from neighbours",
+        f"sequence{'' if len(seqs) == 1 else 's'}, {n_filled / max(n_samples, 1):.1%} of the "
+        "samples filled from neighbours",
     )
 
     # speech: features at a lead, their basis; the look-ahead, horizon and n_det by CV
@@ -671,10 +672,17 @@ def fit_face_model(
                     "count); see model.json's lookahead table",
                     what,
                 )
+        # n_det given: fixed; else the search's best order is only the method choice's (the
+        # identification chooses n_det again, by its own criterion)
+        orders = (
+            f"n_det {n_det}"
+            if n_det is not None
+            else f"the search's best n_det {choice.n_det} (chosen again below)"
+        )
         _log(
             progress,
-            f"look-ahead {lead:.0f} ms, horizon {horizon}, n_det {n_det} by leave-clips-out "
-            f"CV{' (' + choice.reason + ')' if choice.reason else ''}",
+            f"look-ahead {lead:.0f} ms, horizon {horizon} by leave-clips-out CV, {orders}"
+            f"{' (' + choice.reason + ')' if choice.reason else ''}",
         )
     else:
         lead = float(audio_params.lead_ms)
@@ -698,7 +706,25 @@ def fit_face_model(
             n_det if n_det is not None else choice and choice.n_det,
             choice,
         )
-        _log(progress, f"identification method {method} by leave-clips-out CV {method_choice}")
+        if method_choice is None:
+            # the cases of _choose_method that run no cross-validation
+            if choice is None:
+                why = "no look-ahead search ran"
+            elif choice.horizon is None:
+                why = choice.reason or "the look-ahead search could not cross-validate"
+            else:
+                why = "n_det is 0, no speech dynamics to refine by output error"
+            _log(progress, f"identification method {method} (not cross-validated: {why})")
+        else:
+            scores = ", ".join(
+                f"{k} {v:.4g}" for k, v in method_choice.items() if isinstance(v, float)
+            )
+            failed = method_choice.get("reason")
+            _log(
+                progress,
+                f"identification method {method} by leave-clips-out CV ({scores}"
+                f"{'; oe failed: ' + failed if failed else ''})",
+            )
 
     system = system_estimator(params, fps, horizon=horizon, n_det=n_det, method=method).fit(us, ys)
     _log(
