@@ -150,3 +150,27 @@ def test_a_cluster_job_defines_its_own_datasets_batch_rules_only(tmp_path):
     job = ("--allowed-rules", "track_spk_x_0", "--force", "--target-jobs", "track_spk_x_0:")
     plan = job_counts(run_snakemake(tmp_path, config, "--dry-run", "--quiet", "rules", *job))
     assert plan == {"track_spk_x_0": 1, "total": 1}, plan
+
+
+@pytest.mark.parametrize("split", [None, {"kind": "half"}, {"kind": "clips"}])
+def test_a_role_column_is_not_ignored_by_the_default_split(tmp_path, split):
+    """A table whose role column names test clips, with split.kind left to its default
+    (half, which ignores roles), stops before any job and names both fixes; a split the config
+    chose runs as chosen."""
+    config = _config(tmp_path)
+    cfg = yaml.safe_load(config.read_text())
+    cfg.pop("split")
+    if split is not None:
+        cfg["split"] = split
+    config.write_text(yaml.safe_dump(cfg))
+    out = run_snakemake(tmp_path, config, "--dry-run")
+    text = out.stdout + out.stderr
+    if split is None:
+        assert out.returncode != 0
+        assert f"clip table {tmp_path / 'clips.tsv'} has a role column naming test clips" in text
+        assert "split: {kind: clips}" in text and "split: {kind: half}" in text, text[-2000:]
+        assert "Job stats" not in text
+    else:
+        assert out.returncode == 0, text[-3000:]
+        tested = set(re.findall(r"results/spk/test/(\w+)/synth\.npz", text))
+        assert tested == (set(CLIPS) if split["kind"] == "half" else TEST), tested

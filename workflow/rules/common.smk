@@ -110,6 +110,8 @@ def read_clips(path, root, where="config"):
 # The config files Snakemake read (each --configfile in order, or config/config.yaml alone),
 # named in every message about the config.
 CONFIG_WHERE = "config (" + (", ".join(map(str, workflow.configfiles)) or "no file") + ")"
+#: Whether the config itself chose split.kind (before the schema fills in the default).
+SPLIT_KIND_GIVEN = "kind" in (config.get("split") or {})
 validated(config, "config.schema.yaml", CONFIG_WHERE)
 
 #: Sections a dataset of ``datasets:`` may override (the rest is shared by the whole run).
@@ -138,12 +140,23 @@ def dataset_config(entry, where):
     return own
 
 
-def load_dataset(cfg, where):
-    """Clip table, tracking reference, train/test clips and sweep grid of one dataset."""
+def load_dataset(cfg, where, kind_given=True):
+    """Clip table, tracking reference, train/test clips and sweep grid of one dataset.
+
+    ``kind_given``: whether the config chose ``split.kind`` (False: the default, ``half``)."""
     clips = read_clips(cfg["clips"], cfg["clips_root"], where)
     reference = clips.index[0]
     split = cfg["split"]
     if split["kind"] == "half":
+        if not kind_given and (clips["role"] == "test").any():
+            # the table says which clips test, and the default split would ignore it
+            raise WorkflowError(
+                f"{where}: clip table {cfg['clips']} has a role column naming test clips, but "
+                "split.kind is not set, and its default (half: the first half of every clip "
+                "trains, the second half tests) ignores roles: set split: {kind: clips} to "
+                "train and test on the clips as the table says, or split: {kind: half} to "
+                "split every clip in halves."
+            )
         train, test = list(clips.index), list(clips.index)
     else:
         roles = clips["role"]
@@ -269,7 +282,8 @@ def load_datasets():
                 f"{where}: dataset name {name!r} repeats; each dataset of 'datasets:' needs its "
                 "own name (it is the results/{name}/ folder)."
             )
-        out[name] = load_dataset(dataset_config(entry, where), where)
+        given = SPLIT_KIND_GIVEN or "kind" in (entry.get("split") or {})
+        out[name] = load_dataset(dataset_config(entry, where), where, given)
         out[name].rule_stem = re.sub(r"[^A-Za-z0-9_]", "_", name)
     stems = [d.rule_stem for d in out.values()]
     if len(set(stems)) < len(stems):
