@@ -132,7 +132,8 @@ class VideoInfo:
     path : Path
         The file.
     fps : float
-        Frame rate of the video stream (average rate, frames per second).
+        Frame rate of the video stream (average rate, frames per second; for a variable-rate
+        stream its usual rate, see ``decoded_frames``).
     n_frames : int
         Exact number of decodable frames.
     width, height : int
@@ -145,6 +146,13 @@ class VideoInfo:
     rotation : int
         Quarter-turn rotation in degrees (0, 90, 180, 270, counter-clockwise) the file's
         display matrix asks for; frames from :func:`iter_frames` are already turned by it.
+    decoded_frames : int or None
+        None for a constant-rate stream. For a variable-rate one (a phone that lowered its
+        rate in low light, a recorder that dropped frames), the frames the stream holds:
+        ``fps`` is then its usual rate (the median frame interval) and ``n_frames`` the frames
+        of that constant rate from its first frame to its last, each the stored frame shown
+        nearest to its time (see :func:`iter_frames`), so that frame ``t`` is at ``t / fps``
+        seconds, as the sound track is.
     """
 
     path: Path
@@ -155,6 +163,7 @@ class VideoInfo:
     duration: float
     has_audio: bool
     rotation: int = 0
+    decoded_frames: int | None = None
 
 
 # --------------------------------------------------------------------------- helpers
@@ -274,6 +283,103 @@ def _first_turns(c: av.container.InputContainer, s: av.VideoStream) -> int:
     return turns
 
 
+# --------------------------------------------------------------------------- frame timing
+#: A stream whose frames all lie within this fraction of a frame of one constant-rate grid is
+#: read as decoded (a timing jitter of the recorder); beyond it, frames are put on a grid.
+_VFR_TOLERANCE = 0.5
+#: Frame rates a variable-rate stream's usual rate is rounded to (within 1 %).
+_STANDARD_RATES = tuple(
+    Fraction(r) for r in "24000/1001 24 25 30000/1001 30 48 50 60000/1001 60 90 100 120 240".split()
+)
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """A variable-rate stream read at a constant ``rate``: frame ``k`` of the ``n`` is the
+    stored frame (of the ``decoded``) shown nearest ``k / rate`` seconds after the first one
+    (ties to the earlier one)."""
+
+    rate: Fraction
+    n: int
+    decoded: int
+
+
+def _packet_ticks(s: av.VideoStream, c: av.container.InputContainer) -> list[int] | None:
+    """Presentation timestamps of the stream's packets in ``time_base`` ticks, sorted (one
+    demux pass); None when a packet carries none."""
+    out = []
+    for packet in c.demux(s):
+        if packet.size:
+            if packet.pts is None:
+                return None
+            out.append(int(packet.pts))
+    return sorted(out)
+
+
+def _off_grid(t: np.ndarray) -> bool:
+    """Whether some of the sorted frame times ``t`` lie farther than _VFR_TOLERANCE of a frame
+    from the constant-rate grid through the first and the last."""
+    step = (t[-1] - t[0]) / (t.size - 1)
+    return bool(np.max(np.abs(t - t[0] - step * np.arange(t.size))) > _VFR_TOLERANCE * step)
+
+
+def _grid(p: Path, n_frames: int) -> _Grid | None:
+    """None for a constant-rate stream (its frames within _VFR_TOLERANCE of a frame of one
+    grid: read as decoded); else the constant-rate grid it is read on, at the rate of its
+    median frame interval, from its first frame's presentation time to its last's.
+
+    The container index, when it lists every frame, answers the first question without a
+    pass over the file (its decode times are evenly spaced in a constant-rate stream whatever
+    the frame reordering); otherwise, and for the grid itself, the packets' presentation
+    times are read (one demux pass)."""
+    if n_frames < 3:
+        return None
+    try:
+        with _open(p) as c:
+            s = _video_stream(c, p)
+            tb = s.time_base
+            declared = [Fraction(r) for r in (s.guessed_rate, s.average_rate) if r and r > 0]
+            entries = getattr(s, "index_entries", None)
+            if entries is not None and len(entries) == n_frames:
+                dts = np.sort(np.array([int(e.timestamp) for e in entries], np.float64))
+                if dts[-1] <= dts[0] or not _off_grid(dts):
+                    return None
+            ticks = _packet_ticks(s, c)
+    except av.FFmpegError:
+        return None  # unreadable timing: the frames as decoded (decoding reports the damage)
+    if not tb or ticks is None or len(ticks) != n_frames or ticks[-1] <= ticks[0]:
+        return None
+    t = np.asarray(ticks, np.float64)
+    if not _off_grid(t):
+        return None
+    gaps = np.diff(t)
+    median = float(np.median(gaps))
+    if median <= 0:
+        return None
+    # the usual rate: the mean of the intervals near the median (a recorder's timestamps
+    # jitter by a tick or a millisecond), as the stream's declared rate or a standard one when
+    # within 1 %
+    near = gaps[(gaps > 0.75 * median) & (gaps < 1.25 * median)]
+    if near.size == 0:
+        return None  # no usual interval (two very different ones, as often each)
+    estimate = 1.0 / (float(near.mean()) * float(tb))
+    for cand in [*declared, *_STANDARD_RATES]:
+        if abs(float(cand) - estimate) <= 0.01 * estimate:
+            rate = cand
+            break
+    else:
+        rate = Fraction(estimate).limit_denominator(1001)
+    n = round(float(Fraction(ticks[-1] - ticks[0]) * Fraction(tb) * rate)) + 1
+    return _Grid(rate=rate, n=int(n), decoded=n_frames)
+
+
+def _grid_of(info: VideoInfo) -> _Grid | None:
+    """The grid :func:`probe_video` put a variable-rate stream on (None: constant rate)."""
+    if info.decoded_frames is None:
+        return None
+    return _Grid(Fraction(info.fps).limit_denominator(1001), info.n_frames, info.decoded_frames)
+
+
 # --------------------------------------------------------------------------- video reading
 def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
     """Describe a video file: frame rate, exact frame count, size, sound track.
@@ -327,6 +433,11 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         turns = _first_turns(c, _video_stream(c, p))
     if turns % 2:
         width, height = height, width
+    grid = _grid(p, n_frames)
+    if grid is not None:
+        fps, decoded, n_frames = grid.rate, grid.decoded, grid.n
+    else:
+        decoded = None
     return VideoInfo(
         path=p,
         fps=float(fps),
@@ -336,6 +447,7 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         duration=n_frames / float(fps),
         has_audio=has_audio,
         rotation=90 * turns,
+        decoded_frames=decoded,
     )
 
 
@@ -406,13 +518,48 @@ def iter_frames(
     -----
     Memory use is one decoded frame at a time; frames before ``start`` are decoded and
     discarded (exact, no keyframe seeking).
+
+    A variable-rate stream (:attr:`VideoInfo.decoded_frames`) is read at its usual rate, as
+    a player shows it: frame ``t`` is the stored frame shown nearest ``t / fps`` seconds after
+    the first one, so a stored frame after a dropped one is yielded again, as the same array
+    (not a frozen picture: the tracker carries its points over).
     """
     _check_range(start, stop)
     p = _check_file(path)
-    return _iter_frames(p, int(start), None if stop is None else int(stop))
+    grid = _grid_of(probe_video(p))
+    return _iter_frames(p, int(start), None if stop is None else int(stop), grid)
 
 
-def _iter_frames(p: Path, start: int, stop: int | None) -> Iterator[np.ndarray]:
+def _on_grid(frames: Iterator[av.VideoFrame], grid: _Grid) -> Iterator[tuple[int, av.VideoFrame]]:
+    """(grid index, stored frame) of a variable-rate stream: for each time ``k / rate`` after
+    the first frame the decoded frame shown nearest to it (ties to the earlier one, in exact
+    arithmetic), so a stored frame may come twice (after a dropped one) or not at all (two
+    within one grid step)."""
+
+    def when(f: av.VideoFrame, before: Fraction) -> Fraction:
+        # a frame without a time is taken as shown at once after the one before
+        if f.pts is None or f.time_base is None:
+            return before
+        return Fraction(f.pts) * Fraction(f.time_base)
+
+    cur = next(frames, None)
+    if cur is None:
+        return
+    t0 = t_cur = when(cur, Fraction(0))
+    ahead = next(frames, None)
+    for k in range(grid.n):
+        target = t0 + k / grid.rate
+        while ahead is not None:
+            t_ahead = when(ahead, t_cur)
+            if abs(t_ahead - target) >= abs(t_cur - target):
+                break
+            cur, t_cur, ahead = ahead, t_ahead, next(frames, None)
+        yield k, cur
+
+
+def _iter_frames(
+    p: Path, start: int, stop: int | None, grid: _Grid | None = None
+) -> Iterator[np.ndarray]:
     c = _open(p)
     try:
         s = _video_stream(c, p)
@@ -421,19 +568,32 @@ def _iter_frames(p: Path, start: int, stop: int | None) -> Iterator[np.ndarray]:
         i = 0
         turns = None
         try:
-            for frame in c.decode(s):
-                if stop is not None and i >= stop:
-                    break
-                if turns is None:  # one orientation per stream, the first frame's
-                    turns = _quarter_turns(frame)
-                if i >= start:
-                    yield _rgb(frame, width, height, turns)
-                i += 1
+            if grid is None:
+                for frame in c.decode(s):
+                    if stop is not None and i >= stop:
+                        break
+                    if turns is None:  # one orientation per stream, the first frame's
+                        turns = _quarter_turns(frame)
+                    if i >= start:
+                        yield _rgb(frame, width, height, turns)
+                    i += 1
+            else:
+                last: tuple[av.VideoFrame | None, np.ndarray | None] = (None, None)
+                for k, frame in _on_grid(iter(c.decode(s)), grid):
+                    if stop is not None and k >= stop:
+                        break
+                    if turns is None:
+                        turns = _quarter_turns(frame)
+                    if k >= start:
+                        if last[0] is not frame:  # a frame shown twice is converted once
+                            last = (frame, _rgb(frame, width, height, turns))
+                        yield last[1]
+                    i = k + 1
         except av.FFmpegError as e:
             raise NotAMediaFileError(
                 f"{p} is corrupt or truncated: decoding failed after {i} frames ({e}); {_FIX}."
             ) from e
-        declared = int(s.frames or 0)
+        declared = int(s.frames or 0) if grid is None else grid.n
         if (stop is None or i < stop) and i < declared and _index_truncated(s, p.stat().st_size):
             raise _truncated_error(p, declared, i)
     finally:
@@ -476,7 +636,7 @@ def read_video(
         )
     out = np.empty((end - start, info.height, info.width, 3), dtype=np.uint8)
     n = 0
-    for n, frame in enumerate(_iter_frames(info.path, start, end), start=1):
+    for n, frame in enumerate(_iter_frames(info.path, start, end, _grid_of(info)), start=1):
         out[n - 1] = frame
     if n < out.shape[0]:
         raise _truncated_error(info.path, info.n_frames, start + n)

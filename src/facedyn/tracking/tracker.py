@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from facedyn._progress import Progress
+from facedyn._progress import Progress, get_logger
 from facedyn.errors import (
     EmptyMediaError,
     NoFaceFoundError,
@@ -73,6 +73,8 @@ from facedyn.tracking.face import (
 )
 from facedyn.tracking.params import TrackingParams, Tracks, resolve_params
 from facedyn.tracking.register import _register, _similarity_prior, _stabilize
+
+_logger = get_logger("track")
 
 __all__ = [
     "detect_points",
@@ -364,15 +366,29 @@ def detect_points(
 # --------------------------------------------------------------------------- registration
 def _frames(
     video: str | os.PathLike[str] | Iterable[NDArray[np.uint8]], fps: float | None
-) -> tuple[Iterator[NDArray[np.uint8]], float, str, int | None]:
+) -> tuple[Iterator[NDArray[np.uint8]], float, str, int | None, int | None]:
+    """The frames, their rate, the source's name, the count (None: unknown), and for a
+    variable-rate video read on a constant-rate grid the frames it stores (None otherwise:
+    then a frame yielded twice in a row as the same array is a stored frame shown again,
+    :func:`facedyn.io.media.iter_frames`)."""
     if isinstance(video, str | os.PathLike):
         from facedyn.io import media
 
         info = media.probe_video(video)
         rate = float(info.fps if fps is None else fps)
-        return iter(media.iter_frames(video)), rate, os.fspath(video), int(info.n_frames)
+        if info.decoded_frames is not None:
+            _logger.info(
+                "facedyn: %s has a variable frame rate: its %d stored frames are read as %d "
+                "frames at %.6g fps, each the stored frame shown nearest its time",
+                os.fspath(video),
+                info.decoded_frames,
+                info.n_frames,
+                info.fps,
+            )
+        frames = iter(media.iter_frames(video))
+        return frames, rate, os.fspath(video), int(info.n_frames), info.decoded_frames
     n = len(video) if hasattr(video, "__len__") else None
-    return iter(video), float(25.0 if fps is None else fps), "<frames>", n
+    return iter(video), float(25.0 if fps is None else fps), "<frames>", n, None
 
 
 # --------------------------------------------------------------------------- tracking
@@ -502,6 +518,8 @@ class _Tracker:
         self.prev_gray: NDArray[np.uint8] | None = None
         self.repeats = 0
         self.last_untrusted = -2  # the last frame without a trustworthy face
+        self.last_why = "blank"  # and why it had none
+        self.repeated = 0  # frames that showed the stored picture before them again
         self.restarts = 0
         self.refused = 0  # registrations refused in a row on frames with a face
         self.fps = float(fps)
@@ -705,6 +723,7 @@ class _Tracker:
         any, ends before it, and the frame stays untracked."""
         first = t if first is None else first
         self.untrusted[why] += t - first + 1
+        self.last_why = why
         if self.seg is not None:
             self._end_segment(max(first, self.seg.start), why)
         elif self.last_untrusted != first - 1:
@@ -742,6 +761,17 @@ class _Tracker:
         self.refused = 0
         if self.lm_tracker is not None:
             self.lm_tracker.reset()
+
+    def repeat(self, t: int) -> None:
+        """Frame ``t`` is frame ``t - 1``'s stored picture shown again (a variable-rate video
+        read on a constant-rate grid, after a frame the recorder dropped): the same points
+        and state, and no evidence of a frozen picture or of a cut."""
+        for seq in (self.pos, self.val, self.lmk, self.anc):
+            seq.append(seq[-1])
+        self.repeated += 1
+        if self.last_untrusted == t - 1:
+            self.untrusted[self.last_why] += 1
+            self.last_untrusted = t
 
     def feed(self, t: int, frame: NDArray[np.uint8]) -> None:
         full = frame
@@ -1157,12 +1187,17 @@ def track(
     Z. Kalal, K. Mikolajczyk, J. Matas, "Forward-backward error", ICPR 2010.
     """
     t_start = time.perf_counter()
-    frames, rate, source, total = _frames(video, fps)
+    frames, rate, source, total, stored = _frames(video, fps)
     eng = _Tracker(params, reference, source, rate)
     t = -1
+    last = None
     with Progress(total, f"track {Path(source).name}", unit="frame", enabled=progress) as bar:
         for t, frame in enumerate(frames):
-            eng.feed(t, np.ascontiguousarray(frame))
+            if stored is not None and frame is last:
+                eng.repeat(t)
+            else:
+                eng.feed(t, np.ascontiguousarray(frame))
+                last = frame
             bar.update()
     n_frames = t + 1
     if n_frames == 0:
@@ -1198,11 +1233,17 @@ def track(
             f"frame. The clip shows another face or camera setting: track it with its own "
             f"reference (without --reference), or lower tracking.cut_fraction."
         )
-    return _assemble(eng, n_frames, rate, elapsed, params, source)
+    return _assemble(eng, n_frames, rate, elapsed, params, source, stored)
 
 
 def _assemble(
-    eng: _Tracker, n_frames: int, rate: float, elapsed: float, params: TrackingParams, source
+    eng: _Tracker,
+    n_frames: int,
+    rate: float,
+    elapsed: float,
+    params: TrackingParams,
+    source,
+    stored: int | None = None,
 ) -> Tracks:
     l = eng.ref_pts.shape[0]
     back = 1.0 / eng.scale  # working px -> full-frame px
@@ -1275,6 +1316,11 @@ def _assemble(
         "seconds": elapsed,
         "fps_processing": n_frames / elapsed if elapsed > 0 else None,
     }
+    if stored is not None:
+        # a variable-rate video: the frames it stores, and the grid's frames that show the
+        # stored frame of the frame before again (after frames the recorder dropped)
+        stats["stored_frames"] = int(stored)
+        stats["repeated_frames"] = int(eng.repeated)
     tr = dataclasses.replace(tr, stats=stats)
     if usable.sum() < params.min_points:
         worst = max(eng.fails, key=eng.fails.get)
