@@ -135,3 +135,48 @@ def test_tracking_a_video_that_stalled_keeps_one_segment(tmp_path, grid_dir):
     # rule (three repeats) would have taken for a frozen recording
     runs = [len(list(g)) for _, g in itertools.groupby(shown)]
     assert max(runs) == 3
+
+
+def _with_sound(path, video_start_s: float, audio_start_s: float, rate: int = 16000) -> None:
+    """75 frames at 25 fps from ``video_start_s`` and a sound track from ``audio_start_s`` with
+    a click when the video's frame 25 is shown."""
+    with av.open(str(path), "w") as c:
+        vs = c.add_stream("libx264", rate=25)
+        vs.width = vs.height = SIZE
+        vs.pix_fmt = "yuv420p"
+        aus = c.add_stream("aac", rate=rate)
+        aus.layout = "mono"
+        first = round(video_start_s * 25)
+        for j in range(75):
+            f = av.VideoFrame.from_ndarray(_pattern(j), format="rgb24")
+            f.pts, f.time_base = first + j, Fraction(1, 25)
+            for pk in vs.encode(f):
+                c.mux(pk)
+        for pk in vs.encode():
+            c.mux(pk)
+        x = np.zeros(int(3.5 * rate), np.float32)
+        click = round((video_start_s + 1.0 - audio_start_s) * rate)
+        x[click : click + 80] = 0.9
+        start = round(audio_start_s * rate)
+        for k in range(0, x.size, 1024):
+            af = av.AudioFrame.from_ndarray(x[None, k : k + 1024], format="flt", layout="mono")
+            af.sample_rate, af.pts, af.time_base = rate, start + k, Fraction(1, rate)
+            for pk in aus.encode(af):
+                c.mux(pk)
+        for pk in aus.encode():
+            c.mux(pk)
+
+
+@pytest.mark.parametrize(
+    ("video_start", "audio_start"), [(0.0, 0.0), (0.0, 0.2), (0.12, 0.0), (0.2, 0.08)]
+)
+def test_a_video_sound_track_is_read_from_the_first_frame(tmp_path, video_start, audio_start):
+    """A sound track that starts after the picture (or a picture after the sound) is read so
+    that its sample ``t * rate`` plays with the frame at ``t`` s: the click heard with frame 25
+    is at 1.0 s of the read sound, whatever the two streams' start times."""
+    path = tmp_path / "offset.mp4"
+    _with_sound(path, video_start, audio_start)
+    sound = media.read_audio(path)
+    click = int(np.argmax(sound.samples > 0.3))
+    assert click == pytest.approx(sound.rate * 1.0, abs=sound.rate * 0.002), click / sound.rate
+    assert media.probe_video(path).n_frames == 75

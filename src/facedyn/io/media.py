@@ -770,9 +770,41 @@ def _read_audio_av(p: Path) -> Audio:
             n_keep = round((end_pts - (first_pts or 0)) * s.time_base * rate)
             if 0 < n_keep < x.shape[0]:
                 x = x[:n_keep]
+        audio_start = None if first_pts is None or not s.time_base else first_pts * s.time_base
+        has_video = bool(c.streams.video)
     if rate <= 0:
         raise NotAMediaFileError(f"{p}: the sound track declares no sample rate; {_FIX}.")
+    if has_video and audio_start is not None:
+        x = _from_first_frame(x, rate, Fraction(audio_start), p)
     return _make_audio(np.ascontiguousarray(x), rate, p)
+
+
+def _video_start(p: Path) -> Fraction | None:
+    """Presentation time (s) of the video stream's first frame, None when it has none."""
+    try:
+        with _open(p) as c:
+            for frame in c.decode(c.streams.video[0]):
+                if frame.pts is None or frame.time_base is None:
+                    return None
+                return Fraction(frame.pts) * Fraction(frame.time_base)
+    except (av.FFmpegError, IndexError):
+        return None
+    return None
+
+
+def _from_first_frame(x: np.ndarray, rate: int, audio_start: Fraction, p: Path) -> np.ndarray:
+    """The sound track as it plays against the picture: sample 0 at the first video frame's
+    time (frame ``t`` is at ``t / fps`` s from it). A track that starts later is preceded by
+    silence, one that starts earlier loses what comes before the picture."""
+    video_start = _video_start(p)
+    if video_start is None:
+        return x
+    shift = round((audio_start - video_start) * rate)
+    if shift > 0:
+        return np.concatenate([np.zeros(shift, x.dtype), x])
+    if shift < 0 and -shift < x.shape[0]:
+        return x[-shift:]
+    return x
 
 
 # --------------------------------------------------------------------------- writing
