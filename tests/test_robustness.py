@@ -225,6 +225,39 @@ def test_audio_shorter_than_video(demo, tmp_path, capsys):
     cli_fails(argv, errors.AudioTooShortError, "shorter by 1.500 s", out=model)
 
 
+def test_sound_a_few_frames_short_trains_on_the_frames_it_covers(demo, tmp_path, caplog):
+    """A recording whose sound stops 0.1 s before its picture is fitted on the frames the
+    sound covers (115 of its 120 at 60 fps: the features pad one frame period), and the fit
+    says how many it left out."""
+    clip, _, _, audio = demo
+    short = tmp_path / "short.wav"
+    sf.write(short, audio.samples[: round(1.9 * audio.rate)], audio.rate)
+    model = tmp_path / "model.npz"
+    argv = ["fit", f"{clip.video}:{short}", "--out", model, "--no-textures", "--lead-ms", "0"]
+    with caplog.at_level("WARNING", logger="facedyn"):
+        args = build_parser().parse_args([str(a) for a in argv])
+        args.func(args)
+    said = [r.getMessage() for r in caplog.records if "have no sound" in r.getMessage()]
+    assert said == [
+        f"facedyn fit: {short}: 1.900 s of sound under 2.000 s of picture: its last 5 "
+        "training frames have no sound and are left out"
+    ], caplog.text
+    from facedyn.synthesis.synthesizer import load_face_model
+
+    assert load_face_model(model).metadata["train_frames"] == [[0, 115]]  # of 120
+
+
+def test_clips_at_different_frame_rates_stop_before_tracking(demo, tmp_path, capsys):
+    clip, frames, info, audio = demo
+    half = tmp_path / "at30.mp4"
+    write_video(half, frames[::2], info.fps / 2, audio=audio)
+    model = tmp_path / "model.npz"
+    argv = ["fit", clip.video, half, "--out", model, "--no-textures", "--lead-ms", "0"]
+    cli_fails(argv, errors.FacedynError, f"{clip.video}: 60 fps", f"{half}: 30 fps", out=model)
+    err = exits_data_error(argv, capsys, "one model has one frame rate")
+    assert "track " not in err  # nothing was tracked
+
+
 def test_clip_with_5_frames(demo, tmp_path, capsys):
     _, frames, info, audio = demo
     five = tmp_path / "five.mp4"

@@ -105,6 +105,20 @@ def horizon_candidates(fps: float, max_seconds: float) -> list[int]:
     return sorted(set(out))
 
 
+def _reasons(failed: list[tuple[float, int, str]]) -> str:
+    """Why candidates could not be scored, each reason once with the candidates it stopped:
+    ``horizon 8, leads 0-400 ms: <why>``."""
+    by_why: dict[tuple[int, str], list[float]] = {}
+    for lead, h, why in failed:
+        by_why.setdefault((h, why), []).append(lead)
+    parts = []
+    for (h, why), leads in by_why.items():
+        lo, hi = min(leads), max(leads)
+        at = f"lead {lo:.0f} ms" if lo == hi else f"leads {lo:.0f}-{hi:.0f} ms"
+        parts.append(f"horizon {h}, {at}: {why}")
+    return "; ".join(parts)
+
+
 def _best(cv: dict[str, Any], n_det: int | None) -> tuple[int, float, int | None]:
     """Best admissible order of one cross-validation (or the fixed one), its score and its
     row in the cross-validation's arrays."""
@@ -204,7 +218,7 @@ def choose_lookahead(
     cache: dict[float, list[Array]] = {}
     rows: dict[tuple[float, int], dict[str, Any]] = {}
     units: dict[tuple[float, int], tuple[Array, Array]] = {}
-    reasons: list[str] = []
+    reasons: list[tuple[float, int, str]] = []
 
     def score(lead: float, h: int) -> float:
         key = (lead, h)
@@ -219,7 +233,7 @@ def choose_lookahead(
             except (InsufficientDataError, InvalidSignalError) as exc:
                 # too few samples for this horizon, or (a clip shorter than the look-ahead)
                 # an input that is silence throughout: not a candidate
-                reasons.append(f"lead {lead:.0f} ms, horizon {h}: {exc}")
+                reasons.append((lead, h, str(exc)))
                 rows[key] = {"lead_ms": lead, "horizon": h, "n_det": None, "score": None}
                 return math.inf
             n, v, i = _best(cv, n_det)
@@ -255,7 +269,7 @@ def choose_lookahead(
             n_det=n_det,
             score=math.inf,
             table=list(rows.values()),
-            reason="; ".join(reasons) or "no candidate could be cross-validated",
+            reason=_reasons(reasons) or "no candidate could be cross-validated",
         )
     row = rows[(lead, h)]
     return LookaheadChoice(
@@ -269,5 +283,5 @@ def choose_lookahead(
             "horizon": bool(len(hs) > 1 and h >= max(hs)),
             "n_det": bool(n_det is None and row["n_det"] >= row["max_order"]),
         },
-        reason="; ".join(reasons),
+        reason=_reasons(reasons),
     )

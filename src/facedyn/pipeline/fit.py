@@ -36,7 +36,8 @@ def training_clips(tracks: list, sounds: list[PathLike], videos: list, split=Non
     ``tracks`` holds paths of ``tracks.npz`` files or :class:`~facedyn.tracking.params.Tracks`;
     ``sounds`` and ``videos`` are parallel lists (``videos`` may hold None: no textures).
     """
-    from facedyn.evaluate.split import train_range
+    from facedyn.errors import AudioTooShortError
+    from facedyn.evaluate.split import audio_frames, train_range
     from facedyn.io.media import read_audio
     from facedyn.synthesis.synthesizer import TrainingClip
     from facedyn.tracking.params import Tracks, load_tracks
@@ -44,7 +45,31 @@ def training_clips(tracks: list, sounds: list[PathLike], videos: list, split=Non
     clips = []
     for t, s, v in zip(tracks, sounds, videos, strict=True):
         tr = t if isinstance(t, Tracks) else load_tracks(t)
-        clips.append(TrainingClip(tr, read_audio(s), train_range(tr.points.shape[0], split), v))
+        audio = read_audio(s)
+        n = int(tr.points.shape[0])
+        a, b = train_range(n, split)
+        # the training frames the sound covers: a recording whose sound stops a few frames
+        # before its picture trains on the frames up to there (the test parts are cut the
+        # same way); one whose sound covers less than half of it has the wrong sound, more
+        # likely
+        covered = audio_frames(audio, tr.fps, n)
+        if covered < b:
+            lost = f"{audio.duration:.3f} s of sound under {n / tr.fps:.3f} s of picture"
+            if covered < n / 2 or covered <= a + 1:
+                raise AudioTooShortError(
+                    f"{s}: {lost} ({n} frames at {tr.fps:g} fps; shorter by "
+                    f"{n / tr.fps - audio.duration:.3f} s): the sound covers fewer than half "
+                    "of the frames. Check that it belongs to this video (or give the separate "
+                    "sound file as VIDEO:SOUND)."
+                )
+            log.warning(
+                "facedyn fit: %s: %s: its last %d training frames have no sound and are left out",
+                s,
+                lost,
+                b - covered,
+            )
+            b = covered
+        clips.append(TrainingClip(tr, audio, (a, b), v))
     return clips
 
 
@@ -170,12 +195,23 @@ def fit_clips(
     same clips, parameters and split this gives the model the workflow's rules do (they track
     each clip, then call :func:`fit_dataset`). ``chosen`` and ``sweep`` as there.
     """
+    from facedyn.errors import FacedynError
+    from facedyn.io.media import probe_video
     from facedyn.tracking.tracker import track
 
     tp = as_tracking_params(tracking)
+    parsed = [parse_clip(spec) for spec in specs]
+    # one model has one frame rate: said before any clip is tracked
+    rates = {video: probe_video(video).fps for video, _ in parsed}
+    if len({round(r, 6) for r in rates.values()}) > 1:
+        listed = ", ".join(f"{v}: {r:g} fps" for v, r in rates.items())
+        raise FacedynError(
+            f"the clips have different frame rates ({listed}); one model has one frame rate: "
+            "re-encode the videos at one rate (e.g. ffmpeg -i IN -r 25 OUT.mp4) or fit each "
+            "rate on its own."
+        )
     tracks, sounds, videos, reference = [], [], [], None
-    for spec in specs:
-        video, sound = parse_clip(spec)
+    for video, sound in parsed:
         tr = track(video, tp, reference=reference, progress=True)
         if tracks_dir is not None:
             tr.save(Path(tracks_dir) / f"{Path(video).stem}.tracks.npz")

@@ -529,9 +529,15 @@ def fit_face_model(
     fps = float(clips[0].tracks.fps)
     for c in clips:
         if abs(c.tracks.fps - fps) > 1e-6:
+
+            def name(clip: TrainingClip) -> str:
+                return str(clip.video or clip.tracks.stats.get("source", "a clip"))
+
             raise FacedynError(
-                f"training clips have different frame rates ({fps:g} and {c.tracks.fps:g} "
-                "fps); resample the videos to one rate."
+                f"training clips have different frame rates ({name(clips[0])}: {fps:g} fps, "
+                f"{name(c)}: {c.tracks.fps:g} fps); one model has one frame rate: re-encode "
+                "the videos at one rate (e.g. ffmpeg -i IN -r 25 OUT.mp4) or fit each rate "
+                "on its own."
             )
         a, b = c.frames
         if not (0 <= a < b <= c.tracks.points.shape[0]):
@@ -674,16 +680,18 @@ def fit_face_model(
                 )
         # n_det given: fixed; else the search's best order is only the method choice's (the
         # identification chooses n_det again, by its own criterion)
-        orders = (
-            f"n_det {n_det}"
-            if n_det is not None
-            else f"the search's best n_det {choice.n_det} (chosen again below)"
-        )
-        _log(
-            progress,
-            f"look-ahead {lead:.0f} ms, horizon {horizon} by leave-clips-out CV, {orders}"
-            f"{' (' + choice.reason + ')' if choice.reason else ''}",
-        )
+        if n_det is not None:
+            orders = f", n_det {n_det}"
+        elif choice.n_det is not None:
+            orders = f", the search's best n_det {choice.n_det} (chosen again below)"
+        else:
+            orders = ""
+        if choice.horizon is None:  # no candidate could be scored: the defaults are kept
+            how = f": not cross-validated ({choice.reason})"
+        else:
+            how = f" by leave-clips-out CV{orders}"
+            how += f" (not scored: {choice.reason})" if choice.reason else ""
+        _log(progress, f"look-ahead {lead:.0f} ms, horizon {horizon}{how}")
     else:
         lead = float(audio_params.lead_ms)
     lead_estimated = choice is not None and audio_params.lead_ms is None
