@@ -16,6 +16,8 @@ a constant-rate copy with every frame, and a variable-rate copy whose frames 125
 - ``on the grid``: the same file as facedyn reads it now (``facedyn.io.media.iter_frames``):
   25 fps, frame ``t`` the stored frame shown nearest ``t / 25`` s.
 
+Then the same video interlaced (:func:`interlaced`).
+
 Columns: the frames and rate each reading gives; how far each frame's time in the reading
 (``t / fps``) is from the time its picture was shown (median and largest, ms); the tracked lip
 opening (``facedyn.evaluate.metrics.lip_aperture`` on the lip points of the reference's
@@ -135,6 +137,49 @@ def main() -> None:
                 f"| {name} | {tr.n_frames} | {tr.fps:.4g} | {np.median(off):.0f} / "
                 f"{off.max():.0f} | {r:.3f} | {avo.lag_frames}, {avo.peak_correlation:.3f} |"
             )
+
+    interlaced(frames)
+
+
+def interlaced(frames: np.ndarray) -> None:
+    """The anchor's first 200 frames woven into 100 interlaced ones (the even rows of frame
+    2k, the odd rows of frame 2k + 1: two fields 40 ms apart), encoded interlaced (x264
+    ``interlaced=1``), tracked as decoded (combed) and as facedyn reads it now (bwdif), with
+    the point set of each field's own frames; the median and 95th percentile of the distance
+    to those frames' tracks (px) and the filled share."""
+    woven = []
+    for k in range(0, 200, 2):
+        f = frames[k].copy()
+        f[1::2] = frames[k + 1][1::2]
+        woven.append(f)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "interlaced.mp4"
+        with av.open(str(path), "w") as c:
+            opts = {"crf": "18", "x264-params": "interlaced=1:tff=1"}
+            vs = c.add_stream("libx264", rate=25, options=opts)
+            vs.height, vs.width = frames.shape[1:3]
+            vs.pix_fmt = "yuv420p"
+            for j, img in enumerate(woven):
+                f = av.VideoFrame.from_ndarray(img, format="rgb24")
+                f.pts, f.time_base = j, Fraction(1, 25)
+                for pk in vs.encode(f):
+                    c.mux(pk)
+            for pk in vs.encode():
+                c.mux(pk)
+        combed, _ = _stored(path)
+        read = list(media.iter_frames(path))
+        print()
+        print("| field the truth is shot at | reading | median px | p95 px | filled |")
+        print("|---|---|---|---|---|")
+        for field, first in (("even rows (frame 2k)", 0), ("odd rows (frame 2k + 1)", 1)):
+            truth = track([frames[k] for k in range(first, 200, 2)], fps=25.0)
+            for name, seq in (("as decoded (combed)", combed), ("deinterlaced (now)", read)):
+                tr = track(seq, reference=truth, fps=25.0)
+                d = np.linalg.norm(tr.points - truth.points, axis=2)
+                print(
+                    f"| {field} | {name} | {np.nanmedian(d):.3f} | "
+                    f"{np.nanpercentile(d, 95):.2f} | {tr.stats['filled_fraction']:.1%} |"
+                )
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ import itertools
 from fractions import Fraction
 
 import av
+import cv2
 import numpy as np
 import pytest
 
@@ -180,3 +181,47 @@ def test_a_video_sound_track_is_read_from_the_first_frame(tmp_path, video_start,
     click = int(np.argmax(sound.samples > 0.3))
     assert click == pytest.approx(sound.rate * 1.0, abs=sound.rate * 0.002), click / sound.rate
     assert media.probe_video(path).n_frames == 75
+
+
+def _combing(img: np.ndarray) -> float:
+    """Mean |row - mean of its neighbours| of the grey image: large where two fields of
+    different moments are woven into one frame."""
+    g = img.astype(np.float64).mean(axis=2)
+    return float(np.abs(g[1:-1] - 0.5 * (g[:-2] + g[2:])).mean())
+
+
+def test_an_interlaced_stream_is_deinterlaced_and_a_progressive_one_is_not(tmp_path):
+    """Frames whose two fields were shot a field period apart (a texture that moves 6 px
+    between them), encoded interlaced, come back without the combing; the same frames
+    encoded progressive come back as decoded (the combing stays: nothing says they are
+    interlaced)."""
+    rng = np.random.default_rng(0)
+    big = cv2.GaussianBlur(rng.uniform(0, 255, (160, 400)), (0, 0), 3)
+    frames = []
+    for j in range(12):
+        top, bottom = big[16:144, 8 * j : 8 * j + 128], big[16:144, 8 * j + 6 : 8 * j + 134]
+        woven = top.copy()
+        woven[1::2] = bottom[1::2]
+        frames.append(np.repeat(np.clip(woven, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2))
+    combed = np.mean([_combing(f) for f in frames])
+    for name, params in (("inter.mp4", "interlaced=1:tff=1"), ("prog.mp4", None)):
+        path = tmp_path / name
+        with av.open(str(path), "w") as c:
+            opts = {"crf": "10"} | ({"x264-params": params} if params else {})
+            vs = c.add_stream("libx264", rate=25, options=opts)
+            vs.width = vs.height = 128
+            vs.pix_fmt = "yuv420p"
+            for j, img in enumerate(frames):
+                f = av.VideoFrame.from_ndarray(img, format="rgb24")
+                f.pts, f.time_base = j, Fraction(1, 25)
+                for pk in vs.encode(f):
+                    c.mux(pk)
+            for pk in vs.encode():
+                c.mux(pk)
+        read = list(media.iter_frames(path))
+        assert len(read) == 12 == media.probe_video(path).n_frames
+        left = np.mean([_combing(f) for f in read[1:-1]])
+        if params:
+            assert left < 0.4 * combed, (left, combed)
+        else:
+            assert left > 0.8 * combed, (left, combed)

@@ -16,6 +16,7 @@ stream metadata (rate, frame count, sound track), the audio, and typed errors.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import queue
@@ -26,6 +27,7 @@ from fractions import Fraction
 from pathlib import Path
 
 import av
+import av.filter
 import numpy as np
 import soundfile as sf
 
@@ -557,6 +559,41 @@ def _on_grid(frames: Iterator[av.VideoFrame], grid: _Grid) -> Iterator[tuple[int
         yield k, cur
 
 
+def _progressive(frames: Iterator[av.VideoFrame], s: av.VideoStream) -> Iterator[av.VideoFrame]:
+    """The decoded frames, deinterlaced when the stream is interlaced (its first frame says
+    so: a camcorder's or a broadcast's 1080i, whose two fields are a field period apart and
+    comb every edge that moves). FFmpeg's bwdif at the frame rate (one frame out per frame in,
+    each at its own time) deinterlaces the frames flagged interlaced; a progressive stream's
+    frames pass as decoded."""
+    first = next(frames, None)
+    if first is None:
+        return
+    if not first.interlaced_frame:
+        yield first
+        yield from frames
+        return
+    g = av.filter.Graph()
+    src = g.add_buffer(template=s)
+    bwdif = g.add("bwdif", "mode=send_frame:parity=auto:deint=interlaced")
+    sink = g.add("buffersink")
+    src.link_to(bwdif)
+    bwdif.link_to(sink)
+    g.configure()
+
+    def ready() -> Iterator[av.VideoFrame]:
+        while True:
+            try:
+                yield g.pull()
+            except (av.BlockingIOError, av.EOFError):
+                return
+
+    for frame in itertools.chain([first], frames):
+        g.push(frame)
+        yield from ready()
+    g.push(None)
+    yield from ready()
+
+
 def _iter_frames(
     p: Path, start: int, stop: int | None, grid: _Grid | None = None
 ) -> Iterator[np.ndarray]:
@@ -568,8 +605,9 @@ def _iter_frames(
         i = 0
         turns = None
         try:
+            decoded = _progressive(iter(c.decode(s)), s)
             if grid is None:
-                for frame in c.decode(s):
+                for frame in decoded:
                     if stop is not None and i >= stop:
                         break
                     if turns is None:  # one orientation per stream, the first frame's
@@ -579,7 +617,7 @@ def _iter_frames(
                     i += 1
             else:
                 last: tuple[av.VideoFrame | None, np.ndarray | None] = (None, None)
-                for k, frame in _on_grid(iter(c.decode(s)), grid):
+                for k, frame in _on_grid(decoded, grid):
                     if stop is not None and k >= stop:
                         break
                     if turns is None:
