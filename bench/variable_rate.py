@@ -7,7 +7,8 @@ Usage::
 Built from ``../shared/data/talking/anchor_de_20s.mp4`` (25 fps, 500 frames, with its sound):
 a constant-rate copy with every frame, and a variable-rate copy whose frames 125-374 (5 to
 15 s) are stored at 12.5 fps, every other one dropped, each stored frame keeping its time
-(375 stored frames), both encoded the same way with the sound track. Three readings of it:
+(375 stored frames), both encoded the same way with the sound track (``tests/hazard_clips.py``'s
+``write_timed``: x264 crf 16). Three readings of it:
 
 - ``clean``: the constant-rate copy, tracked with the defaults (the reference of the others);
 - ``as decoded``: the variable-rate copy's stored frames one after another at their average
@@ -43,34 +44,16 @@ from facedyn.io import media
 from facedyn.pipeline._inputs import as_68
 from facedyn.tracking.tracker import track
 
-SOURCE = Path(__file__).resolve().parents[1].parent / "shared/data/talking/anchor_de_20s.mp4"
+REPO = Path(__file__).resolve().parents[1]
+SOURCE = REPO.parent / "shared/data/talking/anchor_de_20s.mp4"
 SLOW = range(125, 375)  # frames stored at half the rate
+sys.path.insert(0, str(REPO / "tests"))
+import hazard_clips as hc  # noqa: E402
 
 
 def _encode(path: Path, frames: np.ndarray, times_ms: list[int], audio: media.Audio) -> None:
-    """H.264 (crf 18) at a millisecond time base, each frame at its time, and AAC sound."""
-    tb = Fraction(1, 1000)
-    with av.open(str(path), "w") as c:
-        vs = c.add_stream("libx264", rate=25, options={"crf": "18", "preset": "veryfast"})
-        vs.height, vs.width = frames.shape[1:3]
-        vs.pix_fmt, vs.time_base = "yuv420p", tb
-        aus = c.add_stream("aac", rate=audio.rate)
-        aus.layout = "mono"
-        for img, t in zip(frames, times_ms, strict=True):
-            f = av.VideoFrame.from_ndarray(img, format="rgb24")
-            f.pts, f.time_base = int(t), tb
-            for pk in vs.encode(f):
-                c.mux(pk)
-        for pk in vs.encode():
-            c.mux(pk)
-        x = audio.samples.astype(np.float32)
-        for k in range(0, x.size, 1024):
-            af = av.AudioFrame.from_ndarray(x[None, k : k + 1024], format="flt", layout="mono")
-            af.sample_rate, af.pts, af.time_base = audio.rate, k, Fraction(1, audio.rate)
-            for pk in aus.encode(af):
-                c.mux(pk)
-        for pk in aus.encode():
-            c.mux(pk)
+    """H.264 at a millisecond time base, each frame at its time, and the AAC sound."""
+    hc.write_timed(list(frames), path, times_ms, audio=audio)
 
 
 def _stored(path: Path) -> tuple[list[np.ndarray], list[float]]:
@@ -154,18 +137,9 @@ def interlaced(frames: np.ndarray) -> None:
         woven.append(f)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "interlaced.mp4"
-        with av.open(str(path), "w") as c:
-            opts = {"crf": "18", "x264-params": "interlaced=1:tff=1"}
-            vs = c.add_stream("libx264", rate=25, options=opts)
-            vs.height, vs.width = frames.shape[1:3]
-            vs.pix_fmt = "yuv420p"
-            for j, img in enumerate(woven):
-                f = av.VideoFrame.from_ndarray(img, format="rgb24")
-                f.pts, f.time_base = j, Fraction(1, 25)
-                for pk in vs.encode(f):
-                    c.mux(pk)
-            for pk in vs.encode():
-                c.mux(pk)
+        hc.write_timed(
+            woven, path, range(len(woven)), Fraction(1, 25), x264_params="interlaced=1:tff=1"
+        )
         combed, _ = _stored(path)
         read = list(media.iter_frames(path))
         print()

@@ -144,6 +144,52 @@ def write_clip(
     return n
 
 
+def write_timed(
+    frames: Sequence[np.ndarray],
+    out: PathLike,
+    pts: Sequence[int],
+    time_base: Fraction = Fraction(1, 1000),
+    *,
+    fps: float = 25.0,
+    x264_params: str | None = None,
+    audio: media.Audio | None = None,
+    audio_start: float = 0.0,
+) -> None:
+    """Encode RGB ``frames`` as H.264 (as :func:`write_clip`) with frame ``j`` shown at
+    ``pts[j] * time_base`` seconds (a variable rate, a late start), ``x264_params`` for the
+    encoder (``interlaced=1:tff=1``), and ``audio`` as a mono AAC track whose first sample is
+    at ``audio_start`` seconds."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    with av.open(str(out), "w") as c:
+        s = _encoder(c, "libx264", fps, w, h)
+        if x264_params:
+            s.options = {**s.options, "x264-params": x264_params}
+        s.time_base = time_base
+        a = None
+        if audio is not None:
+            a = c.add_stream("aac", rate=audio.rate)
+            a.layout = "mono"
+        for img, t in zip(frames, pts, strict=True):
+            f = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
+            f.pts, f.time_base = int(t), time_base
+            for pk in s.encode(f):
+                c.mux(pk)
+        for pk in s.encode():
+            c.mux(pk)
+        if a is not None and audio is not None:
+            x = np.asarray(audio.samples, np.float32)
+            start, tb = round(audio_start * audio.rate), Fraction(1, audio.rate)
+            for k in range(0, x.size, 1024):
+                af = av.AudioFrame.from_ndarray(x[None, k : k + 1024], format="flt", layout="mono")
+                af.sample_rate, af.pts, af.time_base = audio.rate, start + k, tb
+                for pk in a.encode(af):
+                    c.mux(pk)
+            for pk in a.encode():
+                c.mux(pk)
+
+
 def _hazard(out: PathLike, kind: str, n: int, fps: float, **kw: Any) -> Hazard:
     return Hazard(path=Path(out), kind=kind, n_frames=n, fps=fps, **kw)
 

@@ -12,6 +12,7 @@ import av
 import cv2
 import numpy as np
 import pytest
+from hazard_clips import write_timed
 
 from facedyn.io import media
 
@@ -32,20 +33,9 @@ def _number(img: np.ndarray) -> int:
 
 def _write(path, times_ms: list[int], rate: int = 25, frames=None) -> None:
     """An H.264 MP4 whose frame j is shown at times_ms[j] (a millisecond time base)."""
-    tb = Fraction(1, 1000)
-    with av.open(str(path), "w") as c:
-        vs = c.add_stream("libx264", rate=rate)
-        first = _pattern(0) if frames is None else frames[0]
-        vs.height, vs.width = first.shape[:2]
-        vs.pix_fmt, vs.time_base = "yuv420p", tb
-        for j, t in enumerate(times_ms):
-            img = _pattern(j) if frames is None else frames[j]
-            f = av.VideoFrame.from_ndarray(img, format="rgb24")
-            f.pts, f.time_base = int(t), tb
-            for pk in vs.encode(f):
-                c.mux(pk)
-        for pk in vs.encode():
-            c.mux(pk)
+    if frames is None:
+        frames = [_pattern(j) for j in range(len(times_ms))]
+    write_timed(frames, path, times_ms, fps=rate)
 
 
 def _stored_times(path) -> list[Fraction]:
@@ -141,31 +131,15 @@ def test_tracking_a_video_that_stalled_keeps_one_segment(tmp_path, grid_dir):
 def _with_sound(path, video_start_s: float, audio_start_s: float, rate: int = 16000) -> None:
     """75 frames at 25 fps from ``video_start_s`` and a sound track from ``audio_start_s`` with
     a click when the video's frame 25 is shown."""
-    with av.open(str(path), "w") as c:
-        vs = c.add_stream("libx264", rate=25)
-        vs.width = vs.height = SIZE
-        vs.pix_fmt = "yuv420p"
-        aus = c.add_stream("aac", rate=rate)
-        aus.layout = "mono"
-        first = round(video_start_s * 25)
-        for j in range(75):
-            f = av.VideoFrame.from_ndarray(_pattern(j), format="rgb24")
-            f.pts, f.time_base = first + j, Fraction(1, 25)
-            for pk in vs.encode(f):
-                c.mux(pk)
-        for pk in vs.encode():
-            c.mux(pk)
-        x = np.zeros(int(3.5 * rate), np.float32)
-        click = round((video_start_s + 1.0 - audio_start_s) * rate)
-        x[click : click + 80] = 0.9
-        start = round(audio_start_s * rate)
-        for k in range(0, x.size, 1024):
-            af = av.AudioFrame.from_ndarray(x[None, k : k + 1024], format="flt", layout="mono")
-            af.sample_rate, af.pts, af.time_base = rate, start + k, Fraction(1, rate)
-            for pk in aus.encode(af):
-                c.mux(pk)
-        for pk in aus.encode():
-            c.mux(pk)
+    x = np.zeros(int(3.5 * rate), np.float32)
+    click = round((video_start_s + 1.0 - audio_start_s) * rate)
+    x[click : click + 80] = 0.9
+    first = round(video_start_s * 25)
+    frames = [_pattern(j) for j in range(75)]
+    pts = [first + j for j in range(75)]
+    write_timed(
+        frames, path, pts, Fraction(1, 25), audio=media.Audio(x, rate), audio_start=audio_start_s
+    )
 
 
 @pytest.mark.parametrize(
@@ -206,18 +180,7 @@ def test_an_interlaced_stream_is_deinterlaced_and_a_progressive_one_is_not(tmp_p
     combed = np.mean([_combing(f) for f in frames])
     for name, params in (("inter.mp4", "interlaced=1:tff=1"), ("prog.mp4", None)):
         path = tmp_path / name
-        with av.open(str(path), "w") as c:
-            opts = {"crf": "10"} | ({"x264-params": params} if params else {})
-            vs = c.add_stream("libx264", rate=25, options=opts)
-            vs.width = vs.height = 128
-            vs.pix_fmt = "yuv420p"
-            for j, img in enumerate(frames):
-                f = av.VideoFrame.from_ndarray(img, format="rgb24")
-                f.pts, f.time_base = j, Fraction(1, 25)
-                for pk in vs.encode(f):
-                    c.mux(pk)
-            for pk in vs.encode():
-                c.mux(pk)
+        write_timed(frames, path, range(12), Fraction(1, 25), x264_params=params)
         read = list(media.iter_frames(path))
         assert len(read) == 12 == media.probe_video(path).n_frames
         left = np.mean([_combing(f) for f in read[1:-1]])
