@@ -6,6 +6,7 @@ decoded. Each stored frame carries its number in binary, so what was read can be
 from __future__ import annotations
 
 import itertools
+import logging
 from fractions import Fraction
 
 import av
@@ -151,7 +152,20 @@ def test_a_video_sound_track_is_read_from_the_first_frame(tmp_path, video_start,
     is at 1.0 s of the read sound, whatever the two streams' start times."""
     path = tmp_path / "offset.mp4"
     _with_sound(path, video_start, audio_start)
-    sound = media.read_audio(path)
+    said: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: said.append(record.getMessage())  # type: ignore[method-assign]
+    logger = logging.getLogger("facedyn.media")
+    logger.addHandler(handler)
+    level, logger.level = logger.level, logging.INFO
+    try:
+        sound = media.read_audio(path)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    # the log says so when the two streams start apart
+    assert len(said) == (video_start != audio_start), said
+    assert all("its sound track starts" in m and str(path) in m for m in said), said
     click = int(np.argmax(sound.samples > 0.3))
     assert click == pytest.approx(sound.rate * 1.0, abs=sound.rate * 0.002), click / sound.rate
     assert media.probe_video(path).n_frames == 75
@@ -182,7 +196,8 @@ def test_an_interlaced_stream_is_deinterlaced_and_a_progressive_one_is_not(tmp_p
         path = tmp_path / name
         write_timed(frames, path, range(12), Fraction(1, 25), x264_params=params)
         read = list(media.iter_frames(path))
-        assert len(read) == 12 == media.probe_video(path).n_frames
+        info = media.probe_video(path)
+        assert len(read) == 12 == info.n_frames and info.interlaced is bool(params)
         left = np.mean([_combing(f) for f in read[1:-1]])
         if params:
             assert left < 0.4 * combed, (left, combed)

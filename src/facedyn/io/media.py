@@ -17,6 +17,7 @@ stream metadata (rate, frame count, sound track), the audio, and typed errors.
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 import os
 import queue
@@ -155,6 +156,9 @@ class VideoInfo:
         of that constant rate from its first frame to its last, each the stored frame shown
         nearest to its time (see :func:`iter_frames`), so that frame ``t`` is at ``t / fps``
         seconds, as the sound track is.
+    interlaced : bool
+        Whether the decoder flags the stream's frames as interlaced (two fields a field period
+        apart): :func:`iter_frames` then deinterlaces them.
     """
 
     path: Path
@@ -166,6 +170,7 @@ class VideoInfo:
     has_audio: bool
     rotation: int = 0
     decoded_frames: int | None = None
+    interlaced: bool = False
 
 
 # --------------------------------------------------------------------------- helpers
@@ -273,16 +278,15 @@ def _rgb(frame: av.VideoFrame, width: int, height: int, turns: int = 0) -> np.nd
     return rgb
 
 
-def _first_turns(c: av.container.InputContainer, s: av.VideoStream) -> int:
-    """Quarter turns of the stream, read from its first decoded frame (then rewound)."""
-    turns = 0
+def _first_frame(c: av.container.InputContainer, s: av.VideoStream) -> tuple[int, bool]:
+    """Quarter turns of the stream and whether it is interlaced, read from its first decoded
+    frame."""
     try:
         for frame in c.decode(s):
-            turns = _quarter_turns(frame)
-            break
+            return _quarter_turns(frame), bool(frame.interlaced_frame)
     except av.FFmpegError:
-        turns = 0
-    return turns
+        pass
+    return 0, False
 
 
 # --------------------------------------------------------------------------- frame timing
@@ -432,7 +436,7 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
     if width <= 0 or height <= 0:
         raise NotAMediaFileError(f"{p}: the video stream has no frame size; {_FIX}.")
     with _open(p) as c:  # a fresh open: the display matrix comes with the first frame
-        turns = _first_turns(c, _video_stream(c, p))
+        turns, interlaced = _first_frame(c, _video_stream(c, p))
     if turns % 2:
         width, height = height, width
     grid = _grid(p, n_frames)
@@ -450,6 +454,7 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         has_audio=has_audio,
         rotation=90 * turns,
         decoded_frames=decoded,
+        interlaced=interlaced,
     )
 
 
@@ -838,6 +843,13 @@ def _from_first_frame(x: np.ndarray, rate: int, audio_start: Fraction, p: Path) 
     if video_start is None:
         return x
     shift = round((audio_start - video_start) * rate)
+    if shift:
+        logging.getLogger("facedyn.media").info(
+            "facedyn: %s: its sound track starts %+.3f s from its first frame: read from the "
+            "first frame's time",
+            p,
+            float(audio_start - video_start),
+        )
     if shift > 0:
         return np.concatenate([np.zeros(shift, x.dtype), x])
     if shift < 0 and -shift < x.shape[0]:

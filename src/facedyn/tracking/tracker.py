@@ -385,6 +385,12 @@ def _frames(
                 info.n_frames,
                 info.fps,
             )
+        if info.interlaced:
+            _logger.info(
+                "facedyn: %s is interlaced: its frames are deinterlaced (FFmpeg's bwdif, one "
+                "frame per frame)",
+                os.fspath(video),
+            )
         frames = iter(media.iter_frames(video))
         return frames, rate, os.fspath(video), int(info.n_frames), info.decoded_frames
     n = len(video) if hasattr(video, "__len__") else None
