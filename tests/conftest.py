@@ -3,6 +3,8 @@ the evaluation of one synthetic test part that test_protocol, test_claims and te
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 from pathlib import Path
 from types import SimpleNamespace
@@ -15,6 +17,31 @@ SHARED = Path(os.environ.get("FACEDYN_SHARED", REPO.parent / "shared"))
 #: The one seed tests use unless they loop over several (the ``seed`` fixture; session-scoped
 #: fixtures, which cannot use it, read it here).
 SEED = 20040511
+
+
+@contextlib.contextmanager
+def _logged(name: str, level: int = logging.INFO):
+    """The messages logged to the logger ``name`` (and below) inside the block, as a list.
+    Its own handler on that logger: ``configure_logging`` (the CLI, earlier tests in the same
+    worker) stops facedyn's records before they reach the root logger, where ``caplog``
+    listens."""
+    said: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: said.append(record.getMessage())  # type: ignore[method-assign]
+    logger = logging.getLogger(name)
+    logger.addHandler(handler)
+    before, logger.level = logger.level, level
+    try:
+        yield said
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(before)
+
+
+@pytest.fixture
+def logged():
+    """``with logged("facedyn.fit") as said:`` collects what that logger says (:func:`_logged`)."""
+    return _logged
 
 
 @pytest.fixture

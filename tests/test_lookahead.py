@@ -3,8 +3,6 @@ cross-validation recover a known look-ahead, and the candidates are what the doc
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -62,19 +60,13 @@ def test_candidates():
 
 
 @pytest.mark.slow
-def test_known_look_ahead_is_recovered():
+def test_known_look_ahead_is_recovered(logged):
     rng = np.random.default_rng(3)
     l = 12
     mean = rng.uniform(100, 300, size=(l, 2))
     basis = rng.standard_normal((l, 2))
     clips = [_clip(rng, mean, basis) for _ in range(15)]
-    said: list[str] = []
-    handler = logging.Handler()
-    handler.emit = lambda record: said.append(record.getMessage())  # type: ignore[method-assign]
-    logger = logging.getLogger("facedyn.fit")
-    logger.addHandler(handler)
-    level, logger.level = logger.level, logging.INFO
-    try:
+    with logged("facedyn.fit") as said:
         model = fit_face_model(
             clips,
             AudioParams(lead_ms=None, u_dim=2),
@@ -87,9 +79,6 @@ def test_known_look_ahead_is_recovered():
             ),
             progress=True,
         )
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(level)
     look = model.metadata["lookahead"]
     # the log says what was chosen and how: the search's own n_det (chosen again by the
     # identification), and the method's cross-validated scores, never a bare "None"

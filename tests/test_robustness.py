@@ -8,6 +8,7 @@ Every bad input is built in a temporary folder from a 2 s demo clip (made once p
 from __future__ import annotations
 
 import json
+import logging
 import re
 import shutil
 import subprocess
@@ -225,7 +226,7 @@ def test_audio_shorter_than_video(demo, tmp_path, capsys):
     cli_fails(argv, errors.AudioTooShortError, "shorter by 1.500 s", out=model)
 
 
-def test_sound_a_few_frames_short_trains_on_the_frames_it_covers(demo, tmp_path, caplog):
+def test_sound_a_few_frames_short_trains_on_the_frames_it_covers(demo, tmp_path, logged):
     """A recording whose sound stops 0.1 s before its picture is fitted on the frames the
     sound covers (115 of its 120 at 60 fps: the features pad one frame period), and the fit
     says how many it left out."""
@@ -234,14 +235,14 @@ def test_sound_a_few_frames_short_trains_on_the_frames_it_covers(demo, tmp_path,
     sf.write(short, audio.samples[: round(1.9 * audio.rate)], audio.rate)
     model = tmp_path / "model.npz"
     argv = ["fit", f"{clip.video}:{short}", "--out", model, "--no-textures", "--lead-ms", "0"]
-    with caplog.at_level("WARNING", logger="facedyn"):
+    with logged("facedyn", logging.WARNING) as messages:
         args = build_parser().parse_args([str(a) for a in argv])
         args.func(args)
-    said = [r.getMessage() for r in caplog.records if "have no sound" in r.getMessage()]
+    said = [m for m in messages if "have no sound" in m]
     assert said == [
         f"facedyn fit: {short}: 1.900 s of sound under 2.000 s of picture: its last 5 "
         "training frames have no sound and are left out"
-    ], caplog.text
+    ], messages
     from facedyn.synthesis.synthesizer import load_face_model
 
     assert load_face_model(model).metadata["train_frames"] == [[0, 115]]  # of 120

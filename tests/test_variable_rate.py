@@ -6,7 +6,6 @@ decoded. Each stored frame carries its number in binary, so what was read can be
 from __future__ import annotations
 
 import itertools
-import logging
 from fractions import Fraction
 
 import av
@@ -146,23 +145,16 @@ def _with_sound(path, video_start_s: float, audio_start_s: float, rate: int = 16
 @pytest.mark.parametrize(
     ("video_start", "audio_start"), [(0.0, 0.0), (0.0, 0.2), (0.12, 0.0), (0.2, 0.08)]
 )
-def test_a_video_sound_track_is_read_from_the_first_frame(tmp_path, video_start, audio_start):
+def test_a_video_sound_track_is_read_from_the_first_frame(
+    tmp_path, logged, video_start, audio_start
+):
     """A sound track that starts after the picture (or a picture after the sound) is read so
     that its sample ``t * rate`` plays with the frame at ``t`` s: the click heard with frame 25
     is at 1.0 s of the read sound, whatever the two streams' start times."""
     path = tmp_path / "offset.mp4"
     _with_sound(path, video_start, audio_start)
-    said: list[str] = []
-    handler = logging.Handler()
-    handler.emit = lambda record: said.append(record.getMessage())  # type: ignore[method-assign]
-    logger = logging.getLogger("facedyn.media")
-    logger.addHandler(handler)
-    level, logger.level = logger.level, logging.INFO
-    try:
+    with logged("facedyn.media") as said:
         sound = media.read_audio(path)
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(level)
     # the log says so when the two streams start apart
     assert len(said) == (video_start != audio_start), said
     assert all("its sound track starts" in m and str(path) in m for m in said), said

@@ -195,21 +195,16 @@ def fit_clips(
     same clips, parameters and split this gives the model the workflow's rules do (they track
     each clip, then call :func:`fit_dataset`). ``chosen`` and ``sweep`` as there.
     """
-    from facedyn.errors import FacedynError
     from facedyn.io.media import probe_video
+    from facedyn.synthesis.synthesizer import different_rates
     from facedyn.tracking.tracker import track
 
     tp = as_tracking_params(tracking)
     parsed = [parse_clip(spec) for spec in specs]
     # one model has one frame rate: said before any clip is tracked
-    rates = {video: probe_video(video).fps for video, _ in parsed}
+    rates = {str(video): probe_video(video).fps for video, _ in parsed}
     if len({round(r, 6) for r in rates.values()}) > 1:
-        listed = ", ".join(f"{v}: {r:g} fps" for v, r in rates.items())
-        raise FacedynError(
-            f"the clips have different frame rates ({listed}); one model has one frame rate: "
-            "re-encode the videos at one rate (e.g. ffmpeg -i IN -r 25 OUT.mp4) or fit each "
-            "rate on its own."
-        )
+        raise different_rates(rates)
     tracks, sounds, videos, reference = [], [], [], None
     for video, sound in parsed:
         tr = track(video, tp, reference=reference, progress=True)

@@ -30,7 +30,7 @@ import dataclasses
 import os
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -430,6 +430,16 @@ def _horizons(params: FitParams, fps: float, ys: list[NDArray[np.float64]], m: i
     return [h for h in cands if h <= cap] or [min(cands[0], cap)]
 
 
+def different_rates(rates: Mapping[str, float]) -> FacedynError:
+    """The error for training clips of different frame rates (``{clip: fps}``)."""
+    listed = ", ".join(f"{clip}: {r:g} fps" for clip, r in rates.items())
+    return FacedynError(
+        f"the training clips have different frame rates ({listed}); one model has one frame "
+        "rate: re-encode the videos at one rate (e.g. ffmpeg -i IN -r 25 OUT.mp4) or fit each "
+        "rate on its own."
+    )
+
+
 def _choose_method(params, fps, us, ys, horizon, n_det, choice) -> tuple[str, dict | None]:
     """``"paper"`` or ``"oe"``, whichever simulates held-out clips better at the chosen
     look-ahead, horizon and ``n_det`` (the same leave-clips-out cross-validation, each fold's
@@ -533,12 +543,7 @@ def fit_face_model(
             def name(clip: TrainingClip) -> str:
                 return str(clip.video or clip.tracks.stats.get("source", "a clip"))
 
-            raise FacedynError(
-                f"training clips have different frame rates ({name(clips[0])}: {fps:g} fps, "
-                f"{name(c)}: {c.tracks.fps:g} fps); one model has one frame rate: re-encode "
-                "the videos at one rate (e.g. ffmpeg -i IN -r 25 OUT.mp4) or fit each rate "
-                "on its own."
-            )
+            raise different_rates({name(clips[0]): fps, name(c): float(c.tracks.fps)})
         a, b = c.frames
         if not (0 <= a < b <= c.tracks.points.shape[0]):
             raise FacedynError(
