@@ -368,9 +368,9 @@ def _frames(
     video: str | os.PathLike[str] | Iterable[NDArray[np.uint8]], fps: float | None
 ) -> tuple[Iterator[NDArray[np.uint8]], float, str, int | None, int | None]:
     """The frames, their rate, the source's name, the count (None: unknown), and for a
-    variable-rate video read on a constant-rate grid the frames it stores (None otherwise:
-    then a frame yielded twice in a row as the same array is a stored frame shown again,
-    :func:`facedyn.io.media.iter_frames`)."""
+    variable-rate video read on a constant-rate grid the frames it stores, None otherwise.
+    On such a grid a frame yielded twice in a row as the same array is a stored frame shown
+    again (:func:`facedyn.io.media.iter_frames`)."""
     if isinstance(video, str | os.PathLike):
         from facedyn.io import media
 
