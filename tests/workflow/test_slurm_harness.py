@@ -1,8 +1,10 @@
 """The SLURM profile runs a Snakemake workflow through sbatch and gets what a local run gets.
 
-A tiny self-contained workflow (8 seeded "sweep points" + an aggregate, written into a tmp
+A tiny self-contained workflow (3 seeded "sweep points" + an aggregate, written into a tmp
 dir) runs once locally with ``--cores 2`` and once through ``snakemake-executor-plugin-slurm``
-on a throw-away one-node cluster (:class:`slurm_harness.LocalSlurm`). The SLURM part skips
+on a throw-away one-node cluster (:class:`slurm_harness.LocalSlurm`). Three points on the
+node's 2 CPUs: one of them waits in the queue for a CPU, as jobs do on a real cluster (8 points
+made 4 rounds of the same and took 36 s instead of 27). The SLURM part skips
 with the harness's reason where SLURM cannot come up (not root, no apt-get, ...).
 """
 
@@ -33,7 +35,7 @@ from facedyn._atomic import atomic_path
 
 REPO = Path(__file__).resolve().parents[2]
 PROFILE = REPO / "profiles" / "slurm"
-N_POINTS = 8
+N_POINTS = 3
 N_DRAWS = 1000
 
 # One "sweep point" = one job = one short Python process (a `shell:` rule, so a local run
@@ -134,6 +136,24 @@ def expected_values(seed: int) -> list[float]:
 def read_results(directory: Path) -> dict[str, str]:
     res = directory / "results"
     return {str(p.relative_to(res)): p.read_text() for p in sorted(res.rglob("*.txt"))}
+
+
+def waited_for_a_cpu(ctld_log: str) -> set[str]:
+    """The jobs of a ``slurmctld`` log that were allocated only after another job completed,
+    though submitted before it: they waited in the queue for a CPU."""
+    submitted: dict[str, int] = {}
+    waited = set()
+    done: list[tuple[int, str]] = []
+    for n, line in enumerate(ctld_log.splitlines()):
+        if m := re.search(r"_slurm_rpc_submit_batch_job: JobId=(\d+)", line):
+            submitted[m.group(1)] = n
+        elif m := re.search(r"_job_complete: JobId=(\d+) done", line):
+            done.append((n, m.group(1)))
+        elif m := re.search(r"sched: Allocate JobId=(\d+)", line):
+            job = m.group(1)
+            if any(submitted.get(job, n) < k and other != job for k, other in done):
+                waited.add(job)
+    return waited
 
 
 def is_running(pid: int) -> bool:
@@ -297,6 +317,9 @@ def test_slurm_run_matches_local_run(tmp_path: Path, seed: int, local_run: Path)
     logs = [*sorted((on_slurm / "logs" / "point").glob("*.log")), on_slurm / "logs/aggregate.log"]
     seen = {re.fullmatch(r"SLURM_JOB_ID=(\d+)\n", p.read_text()).group(1) for p in logs}
     assert seen == submitted
+    # ... one point waited in the queue for a CPU (submitted with the others, allocated when
+    # one of them had ended) ...
+    assert waited_for_a_cpu(ctld_log), ctld_log
     # ... and the plugin kept one sbatch log per job.
     slurm_logs = list((on_slurm / ".snakemake" / "slurm_logs").rglob("*.log"))
     assert len(slurm_logs) == N_POINTS + 1
@@ -307,6 +330,25 @@ def test_slurm_run_matches_local_run(tmp_path: Path, seed: int, local_run: Path)
     assert cluster.pids.keys() == {"munged", "slurmctld", "slurmd"}
     assert not [name for name, pid in cluster.pids.items() if is_running(pid)]
     assert not cluster.remaining_pids()
+
+
+def test_waited_for_a_cpu_reads_the_queue() -> None:
+    lines = [
+        "[t] _slurm_rpc_submit_batch_job: JobId=1 InitPrio=3 usec=5",
+        "[t] _slurm_rpc_submit_batch_job: JobId=2 InitPrio=2 usec=5",
+        "[t] sched: Allocate JobId=1 NodeList=vm #CPUs=1 Partition=debug",
+        "[t] _job_complete: JobId=1 WEXITSTATUS 0",
+        "[t] _job_complete: JobId=1 done",
+        "[t] sched: Allocate JobId=2 NodeList=vm #CPUs=1 Partition=debug",
+        "[t] _job_complete: JobId=2 done",
+        "[t] _slurm_rpc_submit_batch_job: JobId=3 InitPrio=1 usec=5",
+        "[t] sched: Allocate JobId=3 NodeList=vm #CPUs=1 Partition=debug",
+    ]
+    # 2 waited for 1's CPU; 3 was submitted after both had ended and started at once
+    assert waited_for_a_cpu("\n".join(lines)) == {"2"}
+    # both allocated at once: nobody waited
+    at_once = [lines[i] for i in (0, 1, 2, 5, 4, 6)]
+    assert waited_for_a_cpu("\n".join(at_once)) == set()
 
 
 @pytest.mark.parametrize(
