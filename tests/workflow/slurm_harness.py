@@ -16,6 +16,7 @@ and ``apt-get`` are available) and the Python package ``snakemake-executor-plugi
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import fcntl
 import functools
@@ -164,15 +165,32 @@ def profile_groups() -> dict[str, frozenset[str]]:
     return {group: frozenset(rules) for group, rules in groups.items()}
 
 
+def batch_groups() -> dict[str, str]:
+    """{stage: group} of the batch rules grouped under a cluster executor: ``BATCH_GROUPS``
+    of workflow/rules/common.smk, read from the rules file, the one place it is written."""
+    text = (Path(__file__).resolve().parents[2] / "workflow/rules/common.smk").read_text()
+    block = re.search(r"^BATCH_GROUPS = (\{\n(?:    .*\n)+\})", text, re.M)
+    if block is None:
+        raise RuntimeError("workflow/rules/common.smk has no BATCH_GROUPS")
+    return ast.literal_eval(block.group(1))
+
+
 def sbatch_jobs(counts: dict[str, int]) -> int:
     """The sbatch jobs of a plan under ``profiles/slurm``, from its job table ``{rule: jobs}``
-    (with ``total``): every job but the localrules, a group's jobs of one dataset as one (each
-    rule of a group has one job per dataset)."""
+    (with ``total``): every job but the localrules, a profile group's jobs of one dataset as
+    one (each rule of a profile group has one job per dataset), and the grouped batch rules of
+    one batch (``{stage}_{dataset}_{b}``, :func:`batch_groups`) as one."""
     remote = sum(n for rule, n in counts.items() if rule not in local_rules() | {"total"})
     for rules in profile_groups().values():
         n = [counts.get(rule, 0) for rule in rules]
         remote -= sum(n) - max(n, default=0)
-    return remote
+    batches: dict[tuple[str, str], int] = {}
+    for rule, n in counts.items():
+        for stage, group in batch_groups().items():
+            if rule.startswith(f"{stage}_"):
+                key = (group, rule[len(stage) + 1 :])
+                batches[key] = batches.get(key, 0) + n
+    return remote - sum(n - 1 for n in batches.values())
 
 
 def local_cluster_overrides(*, mem_mb: int, jobs: int) -> list[str]:

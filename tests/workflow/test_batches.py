@@ -174,3 +174,47 @@ def test_a_role_column_is_not_ignored_by_the_default_split(tmp_path, split):
         assert out.returncode == 0, text[-3000:]
         tested = set(re.findall(r"results/spk/test/(\w+)/synth\.npz", text))
         assert tested == (set(CLIPS) if split["kind"] == "half" else TEST), tested
+
+
+def _sbatch_units(text: str) -> list[frozenset[str]]:
+    """The jobs of a dry run's printout under a cluster executor, as the units it submits:
+    each group job's rules together ("Group job NAME (jobs in lexicogr. order):", its jobs
+    indented below it), every other job (``rule NAME:`` at the line's start) alone, but the
+    localrules, which run where Snakemake runs."""
+    from slurm_harness import local_rules
+
+    units: list[set[str]] = []
+    in_group = False
+    for line in text.splitlines():
+        if re.search(r"\] Group job \w+ \(jobs in lexicogr\. order\):$", line):
+            units.append(set())
+            in_group = True
+        elif m := re.fullmatch(r"( *)rule (\w+):", line):
+            if m.group(1) and in_group:
+                units[-1].add(m.group(2))
+            else:
+                in_group = False
+                units.append({m.group(2)})
+    return [frozenset(u) for u in units if not u <= local_rules()]
+
+
+def test_a_test_batchs_chain_is_two_group_jobs_under_the_slurm_profile(tmp_path):
+    """Under profiles/slurm each test batch's synthesis with its videos, and its evaluation
+    with its error figures, are one sbatch job each (BATCH_GROUPS), per batch and never
+    across batches; the fit with the baselines one more (the profile's groups); and
+    slurm_harness.sbatch_jobs, which the SLURM test and bench/parse_time.py count by, counts
+    what the plan submits."""
+    from slurm_harness import sbatch_jobs
+
+    config = _config(tmp_path, {"track_clips": 2, "test_clips": 1})
+    profile = ("--profile", str(REPO / "profiles" / "slurm"), "--slurm-no-account")
+    resources = ("--default-resources", "slurm_partition=debug")
+    out = run_snakemake(tmp_path, config, "--dry-run", *profile, *resources)
+    counts = job_counts(out)
+    units = _sbatch_units(out.stdout + out.stderr)
+    groups = {u for u in units if len(u) > 1}
+    assert groups == {frozenset({f"synthesize_spk_{b}", f"render_spk_{b}"}) for b in (0, 1)} | {
+        frozenset({f"evaluate_spk_{b}", f"error_figures_spk_{b}"}) for b in (0, 1)
+    } | {frozenset({"fit", "baselines"})}, groups
+    # 4 tracking batches, 2 speech figures, the 4 groups of the test batches, the fit's group
+    assert len(units) == sbatch_jobs(counts) == 4 + 2 + 4 + 1, (units, counts)

@@ -242,6 +242,20 @@ BATCH_STAGES = (
 )
 
 
+#: Under a cluster executor (profiles/slurm) a test batch's synthesis and its side-by-side
+#: videos are one job, and its evaluation and error figures another: the second of each pair
+#: reads the first's outputs, so on its own it would only wait for them, then for its own turn
+#: in the queue and its own start-up. One group job per batch (Snakemake groups the connected
+#: jobs of one group name; a local run ignores groups). The fit and the baselines are grouped
+#: by the profile (its groups:), their rules having no batches.
+BATCH_GROUPS = {
+    "synthesize": "synthesis",
+    "render": "synthesis",
+    "evaluate": "evaluation",
+    "error_figures": "evaluation",
+}
+
+
 def batch_rule(stage, d, b):
     """The name of the rule of ``stage`` doing batch ``b`` of dataset ``d`` (one rule per
     batch: Snakemake rules name their outputs, and a batch's outputs are its clips' files).

@@ -71,6 +71,8 @@ for d in BATCH_DATASETS:
                 mem_mb=lambda wildcards, attempt: 3000 * attempt,
                 runtime=60,
             threads: 1
+            group:
+                BATCH_GROUPS["evaluate"]
             priority: 1  # on the longest chain (rule fit)
             log:
                 f"logs/{d.name}/evaluate/batch{b}.log",
@@ -127,6 +129,8 @@ for d in BATCH_DATASETS:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
             threads: 1
+            group:
+                BATCH_GROUPS["error_figures"]
             log:
                 f"logs/{d.name}/error_figures/batch{b}.log",
             benchmark:

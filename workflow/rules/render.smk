@@ -41,6 +41,8 @@ for d in BATCH_DATASETS:
                 mem_mb=lambda wildcards, attempt: 2000 * attempt,
                 runtime=60,
             threads: 1
+            group:
+                BATCH_GROUPS["render"]
             log:
                 f"logs/{d.name}/render/batch{b}.log",
             benchmark:

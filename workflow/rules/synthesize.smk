@@ -19,6 +19,8 @@ for d in BATCH_DATASETS:
                 mem_mb=lambda wildcards, attempt: 1000 * attempt,
                 runtime=30,
             threads: 1
+            group:
+                BATCH_GROUPS["synthesize"]
             log:
                 f"logs/{d.name}/synthesize/batch{b}.log",
             benchmark:
