@@ -1,8 +1,9 @@
 # SLURM clusters: `snakemake --profile profiles/slurm`
 # Needs `pip install -e .[slurm]` (snakemake-executor-plugin-slurm 2.8). Cluster-only keys live
 # here, never in config/config.yaml. Each job (a batch of clips of one stage, one sweep point,
-# a fit with its baselines) becomes one sbatch job: 32 per GRID speaker; the small summaries
-# (localrules) run on the login node. Tested end to end on a local one-node cluster by
+# a fit with its baselines, a test batch's synthesis with its videos or its evaluation with
+# its figures) becomes one sbatch job: 24 per GRID speaker; the small summaries (localrules)
+# run on the login node. Tested end to end on a local one-node cluster by
 # tests/workflow/test_slurm_harness.py (which overrides default-resources for its cluster).
 executor: slurm
 # Jobs submitted to the queue at the same time (the sweep is one job per point).
