@@ -32,12 +32,13 @@ def _package_copy(dest: Path) -> Path:
 
 
 def _plan(out) -> dict[str, str]:
-    """{rule: reason} of the jobs a dry run schedules (one job per rule here)."""
+    """{rule: reason} of the jobs a dry run schedules (one job per rule here; the jobs of a
+    group job, a test batch's evaluation and error figures, are printed indented under it)."""
     text = out.stdout + out.stderr
     assert out.returncode == 0, text[-4000:]
     return dict(
         re.findall(
-            r"^(?:local)?rule (\w+):\n(?:(?!\n\n).)*?^\s+reason: ([^\n]*)", text, re.M | re.S
+            r"^ *(?:local)?rule (\w+):\n(?:(?!\n\n).)*?^\s+reason: ([^\n]*)", text, re.M | re.S
         )
     )
 
