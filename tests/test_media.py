@@ -581,3 +581,35 @@ def test_display_matrix_turns_frames_upright(tmp_path, degrees):
     assert frames[0].shape == shown.shape
     # the block is where a player shows it (compression blurs its edge by a few levels)
     assert np.mean(np.abs(frames[0].astype(float) - shown)) < 6.0
+
+
+@pytest.mark.parametrize("cpu_has_avx512", [True, False])
+def test_x264_leaves_out_its_avx512_code_only_where_asked_and_present(monkeypatch, cpu_has_avx512):
+    """avx512=False caps x264's instruction sets below AVX-512 on a CPU that has it (x264's
+    AVX-512 code gave different bytes of the same frames from run to run: bench/video_bytes.py),
+    and changes nothing elsewhere; the default leaves x264's own choice."""
+    import facedyn.io.media as media
+
+    monkeypatch.setattr(media, "_cpu_has_avx512", lambda: cpu_has_avx512)
+    base = {"crf": "18", "preset": "veryfast", "threads": "1"}
+    assert media._x264_options(18, "veryfast") == base
+    capped = media._x264_options(18, "veryfast", avx512=False)
+    if cpu_has_avx512:
+        sets = capped.pop("x264-params").removeprefix("asm=").split(",")
+        assert "AVX2" in sets and not any(s.startswith("AVX512") for s in sets)
+    assert capped == base
+
+
+def test_video_without_avx512_code_is_written_and_read_back(tmp_path):
+    """The capped encoder (the workflow's videos) writes a file FFmpeg reads back frame for
+    frame, twice the same bytes; on this CPU or any other."""
+    import facedyn.io.media as media
+
+    frames = moving_frames(20, 48, 64)
+    a, b = tmp_path / "a.mp4", tmp_path / "b.mp4"
+    for path in (a, b):
+        media.write_video(path, frames, FPS, preset="veryfast", avx512=False)
+    assert a.read_bytes() == b.read_bytes()
+    back = np.stack(list(iter_frames(a)))
+    assert back.shape == frames.shape
+    assert np.abs(back.astype(int) - frames).mean() < 3

@@ -1015,13 +1015,45 @@ class _AudioFeeder:
         self._encode(None)
 
 
+#: x264's instruction sets on a CPU with AVX-512, but that one (every AVX-512 CPU has them
+#: all). With its AVX-512 code, x264 made different bytes of the same frames from one run to
+#: the next: a side-by-side GRID video (720x288, 75 frames, preset veryfast, one thread)
+#: encoded 16 times gave 2 files, whose decoded frames differed by up to 4 levels in one
+#: macroblock; with these sets, and with x264's assembly off altogether, 1 file each (and
+#: with these, the same bytes as the more frequent of the 2).
+_X264_BELOW_AVX512 = "MMX2,SSE,SSE2,SSE2Fast,SSE3,SSSE3,SSE4.1,SSE4.2,LZCNT,AVX,FMA3,BMI1,BMI2,AVX2"
+
+
+def _cpu_has_avx512() -> bool:
+    """True when this CPU runs AVX-512 (NumPy's own detection of it)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:  # another NumPy layout: x264 detects for itself
+        return False
+    return bool(__cpu_features__.get("AVX512F"))
+
+
+def _x264_options(crf: int, preset: str, avx512: bool = True) -> dict[str, str]:
+    """libx264's options: one thread; with ``avx512`` False, on an AVX-512 CPU, the
+    instruction sets below it (see :func:`write_video`)."""
+    options = {"crf": str(int(crf)), "preset": preset, "threads": "1"}
+    if not avx512 and _cpu_has_avx512():
+        options["x264-params"] = f"asm={_X264_BELOW_AVX512}"
+    return options
+
+
 def _add_h264(
-    c: av.container.OutputContainer, width: int, height: int, rate: Fraction, crf: int, preset: str
+    c: av.container.OutputContainer,
+    width: int,
+    height: int,
+    rate: Fraction,
+    crf: int,
+    preset: str,
+    avx512: bool = True,
 ) -> av.VideoStream:
-    """An H.264 yuv420p stream, single-threaded (deterministic bytes)."""
-    vs = c.add_stream(
-        "libx264", rate=rate, options={"crf": str(int(crf)), "preset": preset, "threads": "1"}
-    )
+    """An H.264 yuv420p stream, single-threaded (and without x264's AVX-512 code when
+    ``avx512`` is False: deterministic bytes)."""
+    vs = c.add_stream("libx264", rate=rate, options=_x264_options(crf, preset, avx512))
     vs.width, vs.height, vs.pix_fmt = width, height, "yuv420p"
     vs.thread_count = 1
     return vs
@@ -1042,6 +1074,7 @@ def write_video(
     audio: Audio | None = None,
     crf: int = 18,
     preset: str = "medium",
+    avx512: bool = True,
 ) -> None:
     """Write frames (and optionally a sound track) as an H.264 + AAC MP4 file.
 
@@ -1062,6 +1095,14 @@ def write_video(
         x264 constant rate factor, 0 (lossless luma/chroma) to 51.
     preset : str, default "medium"
         x264 preset (``ultrafast`` ... ``placebo``).
+    avx512 : bool, default True
+        Let x264 use its AVX-512 code where the CPU has it. False leaves that code out, and
+        only then do equal frames give equal bytes on such a CPU: with it, the same
+        side-by-side video (720x288, 75 frames, preset ``veryfast``) encoded 16 times gave
+        2 different files, decoded 4 levels apart in one macroblock. The workflow's videos
+        (:func:`facedyn.render.texture.render_video`, the live MP4) are written with False.
+        The default keeps the bytes of the files written before: the demo clip's, whose
+        every figure follows from them (its encoding gave the same bytes in every run here).
 
     Raises
     ------
@@ -1092,7 +1133,7 @@ def write_video(
     # encoder (which releases the GIL), in the same order
     it = iter(frames) if isinstance(frames, np.ndarray) else _Prefetch(frames)
     try:
-        _write_frames(path, it, fps, audio, crf, preset)
+        _write_frames(path, it, fps, audio, crf, preset, avx512)
     finally:
         if isinstance(it, _Prefetch):
             it.close()
@@ -1105,6 +1146,7 @@ def _write_frames(
     audio: Audio | None,
     crf: int,
     preset: str,
+    avx512: bool = True,
 ) -> None:
     """write_video's encoding of the frames of ``it`` (arguments checked)."""
     try:
@@ -1121,7 +1163,7 @@ def _write_frames(
     with atomic_path(path) as tmp:
         c = av.open(os.fspath(tmp), mode="w", format="mp4", options={"fflags": "+bitexact"})
         try:
-            vs = _add_h264(c, width, height, rate, crf, preset)
+            vs = _add_h264(c, width, height, rate, crf, preset, avx512)
             feeder = _AudioFeeder(c, audio) if audio is not None else None
             i, frame = 0, first
             while True:

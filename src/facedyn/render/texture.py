@@ -410,4 +410,5 @@ def render_video(
                     act = draw_points(act, np.asarray(actual_points)[t], (40, 220, 40))
             yield np.hstack([label_frame(act, "actual"), label_frame(img, "synthesized")])
 
-    write_video(out, frames(), model.fps, audio=audio, preset=preset)
+    # without x264's AVX-512 code: the same frames give the same bytes (write_video)
+    write_video(out, frames(), model.fps, audio=audio, preset=preset, avx512=False)

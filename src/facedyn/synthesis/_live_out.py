@@ -277,7 +277,7 @@ class Mp4Stream:
         self.rate = _video_rate(float(fps))
         self.audio_rate = int(rate)
         self.c = av.open(os.fspath(path), mode="w", format="mp4", options={"fflags": "+bitexact"})
-        self.vs = _add_h264(self.c, width, height, self.rate, crf, preset)
+        self.vs = _add_h264(self.c, width, height, self.rate, crf, preset, avx512=False)
         self.feeder = _AudioFeeder(self.c, None, rate=self.audio_rate)
         self._pending: collections.deque[np.ndarray] = collections.deque()
         self._received = 0
