@@ -180,13 +180,14 @@ def sbatch_jobs(counts: dict[str, int]) -> int:
     (with ``total``): every job but the localrules, a profile group's jobs of one dataset as
     one (each rule of a profile group has one job per dataset), and the grouped batch rules of
     one batch (``{stage}_{dataset}_{b}``, :func:`batch_groups`) as one."""
-    remote = sum(n for rule, n in counts.items() if rule not in local_rules() | {"total"})
+    local, grouped = local_rules() | {"total"}, batch_groups()
+    remote = sum(n for rule, n in counts.items() if rule not in local)
     for rules in profile_groups().values():
         n = [counts.get(rule, 0) for rule in rules]
         remote -= sum(n) - max(n, default=0)
     batches: dict[tuple[str, str], int] = {}
     for rule, n in counts.items():
-        for stage, group in batch_groups().items():
+        for stage, group in grouped.items():
             if rule.startswith(f"{stage}_"):
                 key = (group, rule[len(stage) + 1 :])
                 batches[key] = batches.get(key, 0) + n
